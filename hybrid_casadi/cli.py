@@ -1,0 +1,138 @@
+"""Command line: `hybrid-casadi forward|ik|batch|workspace` (contract in INTERFACE.md).
+
+Exit status: 0 done; 1 the solver failed (the JSON still says so); 2 bad input
+(one line on stderr, no traceback); 3 the goal is unreachable.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .validation import ProblemError
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_UNREACHABLE = 0, 1, 2, 3
+MODELS = ("closed-form", "sequential", "coupled")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a usage error in one line with exit status 2."""
+
+    def error(self, message: str):  # noqa: D401
+        raise ProblemError(f"{self.prog}: {message}")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="hybrid-casadi", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def common(q, models=True):
+        q.add_argument("problem", help="problem file (TOML)")
+        if models:
+            q.add_argument("--model", choices=MODELS, default="sequential")
+        q.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE",
+                       help="override a key, e.g. tube.tendons.0.tension=3.924")
+        q.add_argument("--json", action="store_true", help="print the result as one JSON object")
+
+    f = sub.add_parser("forward", help="forward statics / kinematics")
+    common(f)
+    f.add_argument("--starts", type=int, default=None, help="keep the lowest-energy minimum of K starts")
+    f.add_argument("--plot", default=None, metavar="FILE", help="front, side and 3-D views")
+
+    k = sub.add_parser("ik", help="inverse kinematics")
+    common(k)
+    k.add_argument("--goal", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"))
+    k.add_argument("--direction", type=float, nargs=3, required=True, metavar=("VX", "VY", "VZ"))
+    k.add_argument("--place-magnet", action="store_true", help="also choose the magnet position")
+
+    b = sub.add_parser("batch", help="run every case of a batch file")
+    b.add_argument("problem", metavar="BATCH", help="batch file (TOML)")
+    b.add_argument("--model", choices=MODELS, default="sequential")
+    b.add_argument("--out", default="out", metavar="DIR")
+    b.add_argument("--measured", default=None, metavar="CSV")
+    b.add_argument("--workers", type=int, default=1)
+    b.add_argument("--force", action="store_true", help="recompute finished cases")
+    b.add_argument("--plots", action="store_true", help="write each case's front/side view")
+    b.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")
+
+    w = sub.add_parser("workspace", help="dexterous workspace angle ranges (paper section IV)")
+    common(w, models=False)
+    w.add_argument("--plot", default=None, metavar="FILE")
+    return p
+
+
+def _emit(result: dict, as_json: bool, summary) -> None:
+    if as_json:
+        print(json.dumps(result, indent=None))
+    else:
+        print(summary(result))
+
+
+def run(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    from .problem import load_problem
+
+    if args.command == "batch":
+        from .batch import run_batch_cli
+
+        return run_batch_cli(args)
+
+    problem = load_problem(args.problem, args.overrides)
+    if args.command == "workspace":
+        from .closedform import workspace_result
+        from .report import summarize_workspace
+
+        result = workspace_result(problem)
+        if args.plot:
+            from .plots import plot_workspace
+
+            plot_workspace(problem, args.plot)
+        _emit(result, args.json, summarize_workspace)
+        return EXIT_OK
+
+    if args.command == "forward":
+        from .report import summarize_forward
+
+        if args.model == "closed-form":
+            from .closedform import forward_result
+
+            result = forward_result(problem)
+        else:
+            from .statics import forward_result
+
+            result = forward_result(problem, model=args.model, starts=args.starts)
+        if args.plot:
+            from .plots import plot_robot
+
+            plot_robot(result, problem, args.plot)
+        _emit(result, args.json, summarize_forward)
+        return EXIT_OK if result["status"] == "solved" else EXIT_FAILED
+
+    if args.command == "ik":
+        from .report import summarize_ik
+
+        if args.model == "closed-form":
+            from .closedform import ik_result
+
+            result = ik_result(problem, args.goal, args.direction)
+        else:
+            from .inverse import ik_result
+
+            result = ik_result(problem, args.goal, args.direction, model=args.model,
+                               place_magnet=args.place_magnet)
+        _emit(result, args.json, summarize_ik)
+        return {"solved": EXIT_OK, "unreachable": EXIT_UNREACHABLE}.get(result["status"], EXIT_FAILED)
+    raise AssertionError(args.command)
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        code = run(argv)
+    except ProblemError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        code = EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        code = 130
+    sys.exit(code)
