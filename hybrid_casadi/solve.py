@@ -1,0 +1,95 @@
+"""Thin wrapper around a compiled IPOPT `nlpsol` with warm starts and a uniform report."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+
+
+@dataclass
+class SolveReport:
+    x: np.ndarray
+    lam_g: np.ndarray
+    lam_x: np.ndarray
+    f: float
+    success: bool
+    status: str
+    iterations: int
+    seconds: float
+    max_violation: float
+
+    def as_dict(self) -> dict:
+        return {"status": self.status, "iterations": int(self.iterations),
+                "seconds": float(self.seconds), "max_violation": float(self.max_violation)}
+
+
+def ipopt_options(tol: float = 1e-10, max_iter: int = 500, print_level: int = 0, extra=None) -> dict:
+    opts = {
+        "ipopt.tol": tol,
+        "ipopt.acceptable_tol": max(1e3 * tol, 1e-8),
+        "ipopt.constr_viol_tol": 1e-12,
+        "ipopt.max_iter": max_iter,
+        "ipopt.print_level": print_level,
+        "ipopt.sb": "yes",
+        "ipopt.linear_solver": "mumps",
+        "ipopt.mu_strategy": "adaptive",
+        "print_time": False,
+        "error_on_fail": False,
+    }
+    if extra:
+        opts.update(extra)
+    return opts
+
+
+class CompiledNLP:
+    """An IPOPT solver built once for a structure; `solve` warm-starts from the last solution."""
+
+    def __init__(self, x, p, f, g, lbg, ubg, options: dict):
+        t0 = time.perf_counter()
+        self.nx, self.ng = x.numel(), g.numel()
+        self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
+        nlp = {"x": x, "p": p, "f": f, "g": g}
+        self.solver = ca.nlpsol("solver", "ipopt", nlp, options)
+        warm = dict(options)
+        warm.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+                     "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-7,
+                     "ipopt.warm_start_slack_bound_push": 1e-9})
+        self.warm_solver = ca.nlpsol("solver_warm", "ipopt", nlp, warm)
+        self.g_function = ca.Function("g", [x, p], [g])
+        self.build_seconds = time.perf_counter() - t0
+
+    def solve(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None) -> SolveReport:
+        args = {"x0": x0, "p": p, "lbg": self.lbg, "ubg": self.ubg}
+        if lbx is not None:
+            args["lbx"], args["ubx"] = lbx, ubx
+        solver = self.solver
+        if lam_g0 is not None:
+            args["lam_g0"] = lam_g0
+            args["lam_x0"] = lam_x0 if lam_x0 is not None else np.zeros(self.nx)
+            solver = self.warm_solver
+        t0 = time.perf_counter()
+        sol = solver(**args)
+        seconds = time.perf_counter() - t0
+        stats = solver.stats()
+        x = np.asarray(sol["x"]).ravel()
+        g = np.asarray(sol["g"]).ravel()
+        viol = np.maximum(self.lbg - g, 0) + np.maximum(g - self.ubg, 0)
+        if lbx is not None:
+            viol_x = np.maximum(np.asarray(lbx) - x, 0) + np.maximum(x - np.asarray(ubx), 0)
+            viol = np.concatenate([viol, viol_x])
+        return SolveReport(
+            x=x,
+            lam_g=np.asarray(sol["lam_g"]).ravel(),
+            lam_x=np.asarray(sol["lam_x"]).ravel(),
+            f=float(sol["f"]),
+            success=stats["return_status"] in SUCCESS,
+            status=stats["return_status"],
+            iterations=int(stats.get("iter_count", -1)),
+            seconds=seconds,
+            max_violation=float(viol.max()) if viol.size else 0.0,
+        )

@@ -1,0 +1,356 @@
+"""Forward statics: build (once per structure), warm-start and solve the NLP of `nlp.py`,
+and turn the solution into the INTERFACE.md `forward` object."""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from .nlp import HybridStructure, Mechanics, chain_parameters, structure_for
+from .packing import Pack
+from .params import Problem
+from .rotations import quat_to_rot_np
+from .solve import CompiledNLP, SolveReport, ipopt_options
+from .stability import reduced_hessian_min_eig
+from .tube import constant_strain_guess, tube_parameters
+
+_CACHE: dict = {}
+
+
+class ForwardModel:
+    """A compiled forward-statics NLP for one `HybridStructure` (see `nlp` for the models)."""
+
+    def __init__(self, structure: HybridStructure, tol: float = 1e-10, max_iter: int = 500):
+        self.structure = st = structure
+        t0 = time.perf_counter()
+        var, par = Pack("x"), Pack("p")
+        mech = Mechanics(st, var, par)
+        self.mech = mech
+        e_ref = mech.tube.energy_ref
+        c = mech.tube.constraints
+        eq = ca.vertcat(*mech.eq) if mech.eq else ca.SX(0, 1)
+        ineq = ca.vertcat(*mech.ineq) if mech.ineq else ca.SX(0, 1)
+        if st.model == "sequential":
+            lam = var.add("tube_lam", c.numel())
+            y = mech.tube_vector()
+            kkt = ca.gradient(mech.energy_tube / e_ref + ca.dot(lam, c), y)
+            f = mech.energy_chain / e_ref
+            g = ca.vertcat(c, kkt, eq, ineq)
+            n_eq = c.numel() + kkt.numel() + eq.numel()
+        else:
+            f = (mech.energy_tube + mech.energy_chain) / e_ref
+            g = ca.vertcat(c, eq, ineq)
+            n_eq = c.numel() + eq.numel()
+        self.n_tube_rows = c.numel()
+        self.eq_rows = slice(g.numel() - ineq.numel() - eq.numel(), g.numel() - ineq.numel())
+        self.ineq_rows = slice(g.numel() - ineq.numel(), g.numel())
+        lbg = np.zeros(g.numel())
+        ubg = np.concatenate([np.zeros(n_eq), np.full(ineq.numel(), np.inf)])
+        self.var, self.par = var, par
+        x, p = var.vector, par.vector
+        self.x_sym, self.p_sym, self.f_sym, self.g_sym = x, p, f, g
+        self.nlp = CompiledNLP(x, p, f, g, lbg, ubg, ipopt_options(tol, max_iter))
+        n = st.tube.intervals
+        tube = mech.tube
+        outs = {
+            "node_p": ca.horzcat(*[tube.node_position(j) for j in range(n + 1)]),
+            "node_q": ca.horzcat(*[tube.node_quaternion(j) for j in range(n + 1)]),
+            "min_stretch": ca.mmin(ca.vertcat(*[v[2] for v in tube.stage_v])),
+            "tube_elastic": tube.energy_parts["elastic"],
+            "tube_tendon": tube.energy_parts["tendon"],
+            "tube_gravity": tube.energy_parts["gravity"],
+            "tube_loads": tube.energy_parts["loads"],
+        }
+        if mech.positions:
+            outs["balls"] = ca.horzcat(*mech.positions)
+            outs["dipoles"] = ca.horzcat(*mech.dipoles)
+            outs["field_tip"] = mech.field_at_tip
+            for k, v in mech.energy_chain_parts.items():
+                outs[k] = v
+        self.output_names = list(outs)
+        self.outputs = ca.Function("outputs", [x, p], list(outs.values()))
+        self._stability = None
+        self.last: SolveReport | None = None
+        self.build_seconds = time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ numeric packing
+    def parameters(self, problem: Problem, nodes_s, load_qref=None) -> np.ndarray:
+        values = tube_parameters(problem, nodes_s, load_qref)
+        if self.mech.positions:
+            values.update(chain_parameters(problem))
+        return self.par.pack(values)
+
+    def evaluate(self, x, p) -> dict:
+        vals = self.outputs(x, p)
+        return {k: (np.asarray(v).item() if v.numel() == 1 else np.asarray(v))
+                for k, v in zip(self.output_names, vals, strict=True)}
+
+    # ------------------------------------------------------------------ stability
+    def stability(self, x, p, lam_g) -> tuple[bool, float]:
+        """Strict local minimum? Smallest eigenvalue of the reduced Hessian of the energy.
+
+        Coupled/tube: the Lagrangian Hessian of the whole problem on the tangent space of
+        the equality and active inequality constraints. Sequential: the tube's energy on
+        its kinematics and the chain's energy on the chain constraints (tube held).
+        """
+        if self._stability is None:
+            self._stability = _StabilityFunctions(self)
+        return self._stability(x, p, lam_g)
+
+
+class _StabilityFunctions:
+    def __init__(self, fm: ForwardModel):
+        mech, st = fm.mech, fm.structure
+        x, p = fm.x_sym, fm.p_sym
+        e_ref = mech.tube.energy_ref
+        self.fm = fm
+        lam = ca.SX.sym("lam", fm.g_sym.numel())
+        tube_idx = np.concatenate([np.arange(fm.var.size)[fm.var.slice(n)] for n in mech.tube_var_names])
+        # dependent tube variables: node and stage states (the strains are independent)
+        self.tube_states = np.concatenate([np.arange(fm.var.size)[fm.var.slice(n)]
+                                           for n in ("tube_X", "tube_Y")])
+        self.tube_idx = tube_idx
+        if st.model == "sequential":
+            c = mech.tube.constraints
+            lam_t = x[fm.var.slice("tube_lam")]
+            y = mech.tube_vector()
+            lt = mech.energy_tube / e_ref + ca.dot(lam_t, c)
+            self.h_tube = ca.Function("h_tube", [x, p], [ca.hessian(lt, y)[0], ca.jacobian(c, y)])
+            z = mech.chain_vector()
+            rows = ca.vertcat(fm.g_sym[fm.eq_rows], fm.g_sym[fm.ineq_rows])
+            lam_c = ca.vertcat(lam[fm.eq_rows], lam[fm.ineq_rows])
+            lc = fm.f_sym + ca.dot(lam_c, rows)
+            self.h_chain = ca.Function("h_chain", [x, p, lam], [ca.hessian(lc, z)[0], ca.jacobian(rows, z)])
+        else:
+            lag = fm.f_sym + ca.dot(lam, fm.g_sym)
+            self.h_all = ca.Function("h_all", [x, p, lam], [ca.hessian(lag, x)[0], ca.jacobian(fm.g_sym, x)])
+
+    def __call__(self, x, p, lam_g):
+        fm = self.fm
+        g = np.asarray(fm.nlp.g_function(x, p)).ravel()
+        ineq = np.arange(fm.g_sym.numel())[fm.ineq_rows]
+        active_ineq = ineq[(g[ineq] < 1e-7) & (lam_g[ineq] < -1e-10)] if ineq.size else ineq
+        if fm.structure.model == "sequential":
+            h, j = (np.asarray(ca.DM(a).full()) for a in self.h_tube(x, p))
+            y_states = np.searchsorted(self.tube_idx, self.tube_states)
+            e_tube = reduced_hessian_min_eig(h, j, y_states, np.arange(j.shape[0]))
+            h, j = (np.asarray(ca.DM(a).full()) for a in self.h_chain(x, p, lam_g))
+            n_eq = fm.eq_rows.stop - fm.eq_rows.start
+            keep = np.concatenate([np.arange(n_eq), n_eq + (active_ineq - fm.ineq_rows.start)])
+            e_chain = reduced_hessian_min_eig(h, j[keep], np.array([], int), np.array([], int))
+            e = min(e_tube, e_chain)
+        else:
+            h, j = (np.asarray(ca.DM(a).full()) for a in self.h_all(x, p, lam_g))
+            n_eq = fm.ineq_rows.start
+            keep = np.concatenate([np.arange(n_eq), active_ineq]).astype(int)
+            e = reduced_hessian_min_eig(h, j[keep], self.tube_states, np.arange(fm.n_tube_rows))
+        return bool(e > 1e-9), float(e)
+
+
+def get_model(structure: HybridStructure, tol: float, max_iter: int) -> ForwardModel:
+    key = (structure, tol, max_iter)
+    if key not in _CACHE:
+        _CACHE[key] = ForwardModel(structure, tol, max_iter)
+    return _CACHE[key]
+
+
+# ---------------------------------------------------------------------- initial guesses
+def chain_guess(problem: Problem, fm: ForwardModel, tube_x: np.ndarray, p: np.ndarray,
+                rng: np.random.Generator | None = None) -> dict:
+    """Closed-form start: inside dipoles along the tangent (sign by polarity), the extended
+    chain straight along the field at the tube tip (NOTES 2), folded sideways when the
+    field points back into the tube."""
+    st = fm.structure
+    c = problem.chain
+    out = fm.evaluate(tube_x, p)
+    node_p, node_q = out["node_p"], out["node_q"]
+    sign = 1.0 if c.polarity == "distal" else -1.0
+    tip = node_p[:, -1]
+    R_tip = quat_to_rot_np(node_q[:, -1])
+    t_tip = R_tip[:, 2]
+    b = np.asarray(out["field_tip"]).ravel()
+    omega = sign * b / max(np.linalg.norm(b), 1e-30)
+    if rng is not None:
+        omega = omega + 0.8 * rng.normal(size=3)
+        omega /= np.linalg.norm(omega)
+    along = float(omega @ t_tip)
+    if along < 0.2:  # the straight chain would run back into the tube: start it sideways
+        side = omega - along * t_tip
+        if np.linalg.norm(side) < 1e-3:
+            side = R_tip[:, 0]
+        side /= np.linalg.norm(side)
+        omega = side * np.sqrt(1 - 0.2**2) + 0.2 * t_tip
+    dip = []
+    for node in st.ball_nodes:
+        dip.append(sign * quat_to_rot_np(node_q[:, node])[:, 2])
+    L, d = problem.tube.length, c.ball_diameter
+    ext = []
+    for j in range(1, st.extended_balls + 1):
+        step = j * d if st.inside_balls else (j - 0.5) * d
+        ext.append((tip + step * omega) / L)
+        dip.append(sign * omega)
+    values = {"dipoles": np.array(dip).ravel(), "ext_P": np.array(ext).ravel()}
+    if "xi" in fm.var.blocks:
+        values["xi"] = np.zeros(st.inside_balls)
+    return values
+
+
+# ---------------------------------------------------------------------- solving
+def solve_forward(problem: Problem, model: str = "sequential", starts: int | None = None,
+                  warm: bool = False, seed: int = 0) -> tuple[ForwardModel, SolveReport, np.ndarray, np.ndarray]:
+    """Solve forward statics; returns (model, report, parameter vector, node arc lengths)."""
+    model_eff = model if problem.has_chain else "tube"
+    structure, nodes_s = structure_for(problem, model_eff)
+    opts = problem.solver
+    fm = get_model(structure, opts.tolerance, opts.max_iterations)
+    tube_fm = get_model(HybridStructure(structure.tube, "tube"), opts.tolerance, opts.max_iterations)
+    load_qref = None
+    p_tube = tube_fm.parameters(problem, nodes_s)
+    # 1. the tube alone (warm from its last solution when asked, else constant strain)
+    if warm and tube_fm.last is not None and tube_fm.last.success:
+        tube_rep = tube_fm.nlp.solve(tube_fm.last.x, p_tube, lam_g0=tube_fm.last.lam_g,
+                                     lam_x0=tube_fm.last.lam_x)
+    else:
+        x0 = tube_fm.var.pack(constant_strain_guess(problem, nodes_s))
+        tube_rep = tube_fm.nlp.solve(x0, p_tube)
+    tube_fm.last = tube_rep
+    has_moments = any(structure.tube.load_moments)
+    if model_eff == "tube":
+        rep = tube_rep
+        for _ in range(30 if has_moments else 0):  # dead moments: re-solve with q_ref = q
+            load_qref = _load_qref(tube_fm, rep.x, p_tube, structure)
+            p_tube = tube_fm.parameters(problem, nodes_s, load_qref)
+            new = tube_fm.nlp.solve(rep.x, p_tube, lam_g0=rep.lam_g, lam_x0=rep.lam_x)
+            moved = np.max(np.abs(new.x - rep.x))
+            rep = new
+            if moved < 1e-13:
+                break
+        tube_fm.last = rep
+        return tube_fm, rep, p_tube, nodes_s
+    # 2. the hybrid problem, one NLP
+    p = fm.parameters(problem, nodes_s, load_qref)
+    tube_values = tube_fm.var.unpack(tube_rep.x)
+    n_starts = max(1, starts or problem.solver.starts)
+    best = None
+    for k in range(n_starts):
+        if warm and k == 0 and fm.last is not None and fm.last.success:
+            rep = fm.nlp.solve(fm.last.x, p, lam_g0=fm.last.lam_g, lam_x0=fm.last.lam_x)
+        else:
+            rng = None if k == 0 else np.random.default_rng(seed + k)
+            x_tube = fm.var.pack(tube_values)
+            values = dict(tube_values)
+            values.update(chain_guess(problem, fm, x_tube, p, rng))
+            lam_g0 = None
+            if model_eff == "sequential":
+                values["tube_lam"] = tube_rep.lam_g
+            rep = fm.nlp.solve(fm.var.pack(values), p, lam_g0=lam_g0)
+        if rep.success:
+            stable, eig = fm.stability(rep.x, p, rep.lam_g)
+            rep.stable, rep.min_eig = stable, eig
+        else:
+            rep.stable, rep.min_eig = False, float("nan")
+        if best is None or _better(rep, best):
+            best = rep
+    fm.last = best
+    return fm, best, p, nodes_s
+
+
+def _better(a: SolveReport, b: SolveReport) -> bool:
+    ka = (a.success and a.stable, a.success, -a.f)
+    kb = (b.success and b.stable, b.success, -b.f)
+    return ka > kb
+
+
+def _load_qref(fm: ForwardModel, x, p, structure) -> np.ndarray:
+    node_q = fm.evaluate(x, p)["node_q"]
+    return np.concatenate([node_q[:, j] for j in structure.tube.load_nodes])
+
+
+# ---------------------------------------------------------------------- result object
+def forward_result(problem: Problem, model: str = "sequential", starts: int | None = None,
+                   warm: bool = False) -> dict:
+    """Solve and return the INTERFACE.md `forward` object (plain JSON types)."""
+    t0 = time.perf_counter()
+    fm, rep, p, nodes_s = solve_forward(problem, model, starts, warm)
+    seconds = time.perf_counter() - t0
+    return result_object(problem, model, fm, rep, p, nodes_s, seconds)
+
+
+def result_object(problem, model, fm, rep, p, nodes_s, seconds) -> dict:
+    out = fm.evaluate(rep.x, p)
+    node_p, node_q = out["node_p"], out["node_q"]
+    R_tip = quat_to_rot_np(node_q[:, -1])
+    qnorm_err = float(np.max(np.abs(np.linalg.norm(node_q, axis=0) - 1.0)))
+    Rs = quat_to_rot_np(node_q.T)
+    orth_err = float(np.max(np.abs(np.einsum("nji,njk->nik", Rs, Rs) - np.eye(3))))
+    reasons = []
+    if not rep.success:
+        reasons.append(f"IPOPT: {rep.status}, max constraint violation {rep.max_violation:.2e}")
+    if float(out["min_stretch"]) <= 0.0:
+        reasons.append("the tube collapsed axially (stretch v3 <= 0): the load is beyond its strength")
+    if rep.max_violation > 1e-6:
+        reasons.append(f"constraint violation {rep.max_violation:.2e} too large")
+    result = {
+        "model": model if problem.has_chain else model,
+        "status": "failed" if reasons else "solved",
+        "tube_tip": node_p[:, -1].tolist(),
+        "tube_tip_rotation": R_tip.tolist(),
+        "centerline": [[float(s), *node_p[:, j].tolist()] for j, s in enumerate(nodes_s)],
+        "tip": node_p[:, -1].tolist(),
+        "tip_direction": R_tip[:, 2].tolist(),
+        "energy": {
+            "elastic": float(out["tube_elastic"]),
+            "tendon": float(out["tube_tendon"]),
+            "gravitational": float(out["tube_gravity"]),
+            "loads": float(out["tube_loads"]),
+        },
+        "stable": None,
+        "active_contacts": [],
+        "solver": rep.as_dict() | {"seconds": float(seconds), "ipopt_seconds": float(rep.seconds),
+                                   "orthonormality_error": orth_err,
+                                   "quaternion_norm_error": qnorm_err},
+        "units": {"length": "m", "energy": "J", "force": "N", "time": "s"},
+    }
+    if reasons:
+        result["reason"] = "; ".join(reasons)
+    if "balls" in out:
+        balls, dip = out["balls"], out["dipoles"]
+        dip = dip / np.linalg.norm(dip, axis=0, keepdims=True)
+        result["balls"] = balls.T.tolist()
+        result["dipoles"] = dip.T.tolist()
+        result["tip"] = balls[:, -1].tolist()
+        c = problem.chain
+        if c.extended_balls:
+            link = balls[:, -1] - balls[:, -2] if c.total_balls > 1 else balls[:, -1] - node_p[:, -1]
+            result["tip_direction"] = (link / np.linalg.norm(link)).tolist()
+        e = result["energy"]
+        e["magnetic"] = float(out["magnetic_external"] + out["magnetic_internal"])
+        e["magnetic_external"] = float(out["magnetic_external"])
+        e["magnetic_internal"] = float(out["magnetic_internal"])
+        e["gravitational"] += float(out["gravitational"])
+        e["chain_gravitational"] = float(out["gravitational"])
+        b = np.asarray(out["field_tip"]).ravel()
+        result["field_at_tube_tip"] = b.tolist()
+        g = np.asarray(fm.nlp.g_function(rep.x, p)).ravel()
+        labels = fm.mech.ineq_labels
+        ineq_g = g[fm.ineq_rows]
+        result["active_contacts"] = [
+            [lab[1], lab[2]] if lab[0] == "balls" else [lab[1], f"tube_node_{lab[2]}" if lab[0] == "tube" else "tube_tip_face"]
+            for lab, val in zip(labels, ineq_g, strict=True) if val < 1e-6
+        ]
+        if fm.mech.wire_index is not None:
+            row = fm.eq_rows.start + fm.mech.wire_index
+            e_ref = problem.tube.bending_stiffness / problem.tube.length
+            result["wire_tension"] = float(rep.lam_g[row] * e_ref / c.ball_diameter)
+    result["energy"]["total"] = float(sum(v for k, v in result["energy"].items()
+                                          if k in ("elastic", "tendon", "gravitational", "loads", "magnetic")))
+    if rep.success:
+        stable = getattr(rep, "stable", None)
+        if stable is None:
+            stable, eig = fm.stability(rep.x, p, rep.lam_g)
+            rep.stable, rep.min_eig = stable, eig
+        result["stable"] = bool(rep.stable)
+        result["solver"]["reduced_hessian_min_eigenvalue"] = float(rep.min_eig)
+    return result
