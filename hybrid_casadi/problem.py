@@ -36,6 +36,8 @@ def read_toml(path: str | Path) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProblemError(f"{path}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise ProblemError(f"{path}: not valid TOML (arrays or tables nested too deeply)") from None
 
 
 def parse_override(text: str, source: str = "--set") -> tuple[str, object]:
@@ -44,12 +46,15 @@ def parse_override(text: str, source: str = "--set") -> tuple[str, object]:
         raise ProblemError(f"{source}: {text!r}: expected PATH=VALUE")
     path, raw = text.split("=", 1)
     path = path.strip()
+    raw = raw.strip()
     try:
-        value = tomllib.loads(f"v = {raw.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
+        if len(raw.splitlines()) > 1:  # one value, not a smuggled TOML document
+            raise tomllib.TOMLDecodeError("more than one line")
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except (tomllib.TOMLDecodeError, RecursionError):
         # a bare word is taken as a string (e.g. --set magnet.field=exact)
-        if raw.strip().isidentifier():
-            value = raw.strip()
+        if raw.isidentifier():
+            value = raw
         else:
             raise ProblemError(f"{source}: {path}: {raw!r} is not a TOML value") from None
     return path, value
@@ -58,6 +63,8 @@ def parse_override(text: str, source: str = "--set") -> tuple[str, object]:
 def apply_override(doc: dict, path: str, value, source: str = "--set") -> None:
     """Set a dotted key (list items by index, `tube.tendons.0.tension`) in a document."""
     parts = path.split(".")
+    if not all(parts):
+        raise ProblemError(f"{source}: {path!r}: empty key in the dotted path")
     node = doc
     for i, part in enumerate(parts[:-1]):
         where = ".".join(parts[: i + 1])
@@ -121,7 +128,7 @@ def build_problem(doc: dict, source: str = "<memory>") -> Problem:
     if "magnet" in doc:
         m = doc["magnet"]
         direction = _vec(m["direction"])
-        norm = math.sqrt(sum(c * c for c in direction))
+        norm = math.hypot(*direction)  # no overflow/underflow for huge or tiny components
         magnet = Magnet(
             position=_vec(m["position"]),
             direction=tuple(c / norm for c in direction),
@@ -159,9 +166,10 @@ def load_document(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
     """Read a problem file and apply overrides, without validating."""
     doc = read_toml(path)
     doc = copy.deepcopy(doc)
+    source = f"{path}: --set"  # an override's error names the file it was applied to
     for text in overrides:
-        key, value = parse_override(text)
-        apply_override(doc, key, value)
+        key, value = parse_override(text, source)
+        apply_override(doc, key, value, source)
     return doc
 
 

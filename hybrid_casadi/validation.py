@@ -17,7 +17,14 @@ from typing import Any
 
 
 class ProblemError(ValueError):
-    """A bad problem file or parameter. The message is one line naming file and key."""
+    """A bad problem file or parameter. The message is one line naming file and key.
+
+    Line breaks (from a quoted key, a file name, an echoed value) are escaped, so the
+    CLI's "one line on stderr" promise holds whatever the input.
+    """
+
+    def __init__(self, message: object = "") -> None:
+        super().__init__("\\n".join(str(message).splitlines()))
 
 
 @dataclass(frozen=True)
@@ -37,7 +44,7 @@ def non_negative(x) -> str | None:
 
 
 def nonzero_vector(v) -> str | None:
-    return None if math.sqrt(sum(c * c for c in v)) > 0 else "must not be the zero vector"
+    return None if math.hypot(*v) > 0 else "must not be the zero vector"
 
 
 TUBE = {
@@ -55,7 +62,8 @@ TUBE = {
 TENDON = {
     "offset": Key("float", True, non_negative),
     "angle": Key("float", False),
-    "tension": Key("float", False, lambda x: None if x >= 0 else "must be >= 0 (a tendon can only pull)"),
+    "tension": Key("float", False,
+                   lambda x: None if x >= 0 else "must be >= 0 (a tendon can only pull)"),
 }
 CHAIN = {
     "ball_diameter": Key("float", True, positive),
@@ -116,8 +124,19 @@ def _fail(source: str, key: str, message: str) -> ProblemError:
     return ProblemError(f"{source}: {key}: {message}")
 
 
+MAX_INT = 2**31 - 1  # the solvers' (IPOPT's) integer range
+
+
 def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _is_finite(x) -> bool:
+    """True for a finite number; a huge TOML integer (no float can hold it) is not finite."""
+    try:
+        return math.isfinite(x)
+    except OverflowError:
+        return False
 
 
 def _check_value(source: str, dotted: str, spec: Key, value) -> None:
@@ -125,23 +144,28 @@ def _check_value(source: str, dotted: str, spec: Key, value) -> None:
     if kind == "float":
         if not _is_number(value):
             raise _fail(source, dotted, f"expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise _fail(source, dotted, f"must be finite, got {value!r}")
+        if not _is_finite(value):
+            raise _fail(source, dotted, f"must be finite, got {value!r:.60}")
     elif kind == "int":
         if isinstance(value, float) and value.is_integer():
-            raise _fail(source, dotted, f"expected an integer, got {value!r} (write it without a point)")
+            raise _fail(source, dotted,
+                        f"expected an integer, got {value!r} (write it without a point)")
         if not isinstance(value, int) or isinstance(value, bool):
             raise _fail(source, dotted, f"expected an integer, got {value!r}")
+        if abs(value) > MAX_INT:
+            raise _fail(source, dotted,
+                        f"must be at most {MAX_INT} in magnitude, got {value!r:.60}")
     elif kind == "str":
         if not isinstance(value, str):
             raise _fail(source, dotted, f"expected a string, got {value!r}")
         if spec.choices and value not in spec.choices:
-            raise _fail(source, dotted, f"must be one of {', '.join(map(repr, spec.choices))}, got {value!r}")
+            choices = ", ".join(map(repr, spec.choices))
+            raise _fail(source, dotted, f"must be one of {choices}, got {value!r}")
     elif kind == "vec3":
         if not isinstance(value, list) or len(value) != 3 or not all(_is_number(c) for c in value):
             raise _fail(source, dotted, f"expected a list of 3 numbers, got {value!r}")
-        if not all(math.isfinite(c) for c in value):
-            raise _fail(source, dotted, f"must be finite, got {value!r}")
+        if not all(_is_finite(c) for c in value):
+            raise _fail(source, dotted, f"must be finite, got {value!r:.80}")
     if spec.check is not None:
         message = spec.check(value)
         if message:
@@ -183,15 +207,18 @@ def check_consistency(doc: dict, source: str) -> None:
     od, idia = tube["outer_diameter"], tube.get("inner_diameter", 0.0)
     length = tube["length"]
     if idia >= od:
-        raise _fail(source, "tube.inner_diameter", f"must be smaller than tube.outer_diameter ({od}), got {idia}")
+        raise _fail(source, "tube.inner_diameter",
+                    f"must be smaller than tube.outer_diameter ({od}), got {idia}")
     for i, load in enumerate(doc.get("loads", [])):
         if load["s"] > length:
-            raise _fail(source, f"loads.{i}.s", f"must lie in [0, tube.length = {length}], got {load['s']}")
+            raise _fail(source, f"loads.{i}.s",
+                        f"must lie in [0, tube.length = {length}], got {load['s']}")
     chain = doc.get("chain")
     if chain and chain["total_balls"] > 0:
         n, total = chain["extended_balls"], chain["total_balls"]
         if n > total:
-            raise _fail(source, "chain.extended_balls", f"must be <= chain.total_balls ({total}), got {n}")
+            raise _fail(source, "chain.extended_balls",
+                        f"must be <= chain.total_balls ({total}), got {n}")
         d = chain["ball_diameter"]
         if d > idia:
             raise _fail(source, "chain.ball_diameter",
@@ -220,4 +247,5 @@ def check_consistency(doc: dict, source: str) -> None:
     ik = doc.get("ik", {})
     lo, hi = ik.get("magnet_min_distance", 0.05), ik.get("magnet_max_distance", 0.30)
     if lo >= hi:
-        raise _fail(source, "ik.magnet_min_distance", f"must be < ik.magnet_max_distance ({hi}), got {lo}")
+        raise _fail(source, "ik.magnet_min_distance",
+                    f"must be < ik.magnet_max_distance ({hi}), got {lo}")
