@@ -13,7 +13,7 @@ from .packing import Pack
 from .params import Problem
 from .rotations import quat_to_rot_np
 from .solve import CompiledNLP, SolveReport, ipopt_options
-from .stability import reduced_hessian_min_eig
+from .stability import reduced_hessian_min_eig, to_scipy
 from .tube import constant_strain_guess, tube_parameters
 
 _CACHE: dict = {}
@@ -24,6 +24,7 @@ class ForwardModel:
 
     def __init__(self, structure: HybridStructure, tol: float = 1e-10, max_iter: int = 500):
         self.structure = st = structure
+        self.key = (structure, tol, max_iter)
         t0 = time.perf_counter()
         var, par = Pack("x"), Pack("p")
         mech = Mechanics(st, var, par)
@@ -104,20 +105,16 @@ class _StabilityFunctions:
     def __init__(self, fm: ForwardModel):
         mech, st = fm.mech, fm.structure
         x, p = fm.x_sym, fm.p_sym
-        e_ref = mech.tube.energy_ref
         self.fm = fm
         lam = ca.SX.sym("lam", fm.g_sym.numel())
-        tube_idx = np.concatenate([np.arange(fm.var.size)[fm.var.slice(n)] for n in mech.tube_var_names])
         # dependent tube variables: node and stage states (the strains are independent)
         self.tube_states = np.concatenate([np.arange(fm.var.size)[fm.var.slice(n)]
                                            for n in ("tube_X", "tube_Y")])
-        self.tube_idx = tube_idx
         if st.model == "sequential":
-            c = mech.tube.constraints
-            lam_t = x[fm.var.slice("tube_lam")]
-            y = mech.tube_vector()
-            lt = mech.energy_tube / e_ref + ca.dot(lam_t, c)
-            self.h_tube = ca.Function("h_tube", [x, p], [ca.hessian(lt, y)[0], ca.jacobian(c, y)])
+            # the tube's own stability is that of the tube-alone model (same grid)
+            self.tube_model = get_model(HybridStructure(st.tube, "tube"), *fm.key[1:])
+            self.ny = sum(fm.var.blocks[n][1] for n in mech.tube_var_names)
+            self.np_tube = self.tube_model.par.size
             z = mech.chain_vector()
             rows = ca.vertcat(fm.g_sym[fm.eq_rows], fm.g_sym[fm.ineq_rows])
             lam_c = ca.vertcat(lam[fm.eq_rows], lam[fm.ineq_rows])
@@ -133,19 +130,18 @@ class _StabilityFunctions:
         ineq = np.arange(fm.g_sym.numel())[fm.ineq_rows]
         active_ineq = ineq[(g[ineq] < 1e-7) & (lam_g[ineq] < -1e-10)] if ineq.size else ineq
         if fm.structure.model == "sequential":
-            h, j = (np.asarray(ca.DM(a).full()) for a in self.h_tube(x, p))
-            y_states = np.searchsorted(self.tube_idx, self.tube_states)
-            e_tube = reduced_hessian_min_eig(h, j, y_states, np.arange(j.shape[0]))
-            h, j = (np.asarray(ca.DM(a).full()) for a in self.h_chain(x, p, lam_g))
+            lam_tube = x[fm.var.slice("tube_lam")]
+            _, e_tube = self.tube_model.stability(x[: self.ny], p[: self.np_tube], lam_tube)
+            h, j = (to_scipy(a) for a in self.h_chain(x, p, lam_g))
             n_eq = fm.eq_rows.stop - fm.eq_rows.start
             keep = np.concatenate([np.arange(n_eq), n_eq + (active_ineq - fm.ineq_rows.start)])
-            e_chain = reduced_hessian_min_eig(h, j[keep], np.array([], int), np.array([], int))
+            e_chain = reduced_hessian_min_eig(h.toarray(), j[keep], [], [])
             e = min(e_tube, e_chain)
         else:
-            h, j = (np.asarray(ca.DM(a).full()) for a in self.h_all(x, p, lam_g))
+            h, j = (to_scipy(a) for a in self.h_all(x, p, lam_g))
             n_eq = fm.ineq_rows.start
             keep = np.concatenate([np.arange(n_eq), active_ineq]).astype(int)
-            e = reduced_hessian_min_eig(h, j[keep], self.tube_states, np.arange(fm.n_tube_rows))
+            e = reduced_hessian_min_eig(h, j.tocsr()[keep], self.tube_states, np.arange(fm.n_tube_rows))
         return bool(e > 1e-9), float(e)
 
 
