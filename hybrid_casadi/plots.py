@@ -140,3 +140,81 @@ def plot_workspace(problem, path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
+
+
+# ---------------------------------------------------------------------- robot views
+_VIEWS = {"front": (0, 1, "x [mm]", "y [mm]", "front view (x-y, along the insertion axis)"),
+          "side": (2, 0, "z [mm]", "x [mm]", "side view (z-x)")}
+
+
+def _draw_view(ax, result: dict, problem, view: str, label: str | None = None, color="C0",
+               alpha: float = 1.0, magnet: bool = True) -> None:
+    """One robot drawn in one camera plane: tube as a thick line, balls as circles with
+    dipole arrows, and the external magnet's direction."""
+    i, j, xl, yl, title = _VIEWS[view]
+    cl = np.asarray(result["centerline"])[:, 1:] * 1e3
+    ax.plot(cl[:, i], cl[:, j], "-", color=color, lw=4.0, alpha=0.35 * alpha, solid_capstyle="round")
+    ax.plot(cl[:, i], cl[:, j], "-", color=color, lw=1.0, alpha=alpha, label=label)
+    if result.get("balls"):
+        balls = np.asarray(result["balls"]) * 1e3
+        dip = np.asarray(result["dipoles"])
+        r = problem.chain.ball_diameter * 1e3 / 2
+        n_in = problem.chain.inside_balls
+        for k, (b, m) in enumerate(zip(balls, dip, strict=True)):
+            face = "0.85" if k < n_in else color
+            ax.add_patch(Circle((b[i], b[j]), r, fc=face, ec="k", lw=0.5, alpha=0.8 * alpha))
+            ax.arrow(b[i], b[j], 0.8 * r * m[i], 0.8 * r * m[j], width=0.08, head_width=0.5,
+                     length_includes_head=True, color="crimson", alpha=alpha)
+    if magnet and problem.magnet is not None and result.get("balls"):
+        d = np.asarray(problem.magnet.direction)[[i, j]]
+        base = np.array([0.12, 0.85])
+        if np.linalg.norm(d) > 1e-9:
+            ax.annotate("", xy=base + 0.09 * d, xytext=base - 0.0 * d, xycoords="axes fraction",
+                        arrowprops={"arrowstyle": "-|>", "color": "purple", "lw": 1.5})
+        else:
+            ax.plot(*base, "o", color="purple", transform=ax.transAxes, ms=6, mfc="none")
+        ax.text(base[0], base[1] - 0.1, "magnet dipole\n(projected)", fontsize=6, color="purple",
+                transform=ax.transAxes, ha="center")
+    ax.set_xlabel(xl)
+    ax.set_ylabel(yl)
+    ax.set_title(title, fontsize=9)
+    ax.set_aspect("equal", adjustable="datalim")
+
+
+def plot_robot(result: dict, problem, path) -> None:
+    """Front view, side view and 3-D view of a `forward` result (lengths in mm)."""
+    fig = plt.figure(figsize=(13, 4.4))
+    ax1 = fig.add_subplot(1, 3, 1)
+    ax2 = fig.add_subplot(1, 3, 2)
+    ax3 = fig.add_subplot(1, 3, 3, projection="3d")
+    _draw_view(ax1, result, problem, "front")
+    _draw_view(ax2, result, problem, "side")
+    cl = np.asarray(result["centerline"])[:, 1:] * 1e3
+    ax3.plot(cl[:, 2], cl[:, 1], cl[:, 0], "C0-", lw=3)
+    if result.get("balls"):
+        balls = np.asarray(result["balls"]) * 1e3
+        dip = np.asarray(result["dipoles"])
+        ax3.scatter(balls[:, 2], balls[:, 1], balls[:, 0], s=30, c="C1", edgecolors="k", depthshade=False)
+        ax3.quiver(balls[:, 2], balls[:, 1], balls[:, 0], dip[:, 2], dip[:, 1], dip[:, 0],
+                   length=2.5, color="crimson")
+    if problem.magnet is not None and result.get("balls"):
+        tip = np.asarray(result["tip"]) * 1e3
+        md = np.asarray(problem.magnet.direction)
+        ax3.quiver([tip[2]], [tip[1]], [tip[0]], [md[2]], [md[1]], [md[0]], length=15,
+                   color="purple")
+        ax3.text(tip[2], tip[1], tip[0] + 4, "magnet dipole dir.", color="purple", fontsize=6)
+    ax3.set_xlabel("z [mm]")
+    ax3.set_ylabel("y [mm]")
+    ax3.set_zlabel("x [mm] (up)")
+    ax3.set_title("3-D", fontsize=9)
+    pts = np.vstack([cl, np.asarray(result.get("balls", cl)) * 1e3])
+    mid, span = pts.mean(0), max(np.ptp(pts, 0).max(), 20.0) / 2 + 5
+    ax3.set_xlim(mid[2] - span, mid[2] + span)
+    ax3.set_ylim(mid[1] - span, mid[1] + span)
+    ax3.set_zlim(mid[0] - span, mid[0] + span)
+    status = result.get("status", "")
+    fig.suptitle(f"{problem.name}: {result.get('model', '')} model ({status}); "
+                 f"tip = [{', '.join(f'{1e3 * v:.1f}' for v in result['tip'])}] mm", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)

@@ -7,6 +7,7 @@ import time
 
 import casadi as ca
 import numpy as np
+import scipy.sparse as sp
 
 from .nlp import HybridStructure, Mechanics, chain_parameters, structure_for
 from .packing import Pack
@@ -120,9 +121,9 @@ class _StabilityFunctions:
             lam_c = ca.vertcat(lam[fm.eq_rows], lam[fm.ineq_rows])
             lc = fm.f_sym + ca.dot(lam_c, rows)
             self.h_chain = ca.Function("h_chain", [x, p, lam], [ca.hessian(lc, z)[0], ca.jacobian(rows, z)])
-        else:
-            lag = fm.f_sym + ca.dot(lam, fm.g_sym)
-            self.h_all = ca.Function("h_all", [x, p, lam], [ca.hessian(lag, x)[0], ca.jacobian(fm.g_sym, x)])
+        else:  # reuse the solver's own derivative functions (no second build)
+            self.hess_l = fm.nlp.solver.get_function("nlp_hess_l")
+            self.jac_g = fm.nlp.solver.get_function("nlp_jac_g")
 
     def __call__(self, x, p, lam_g):
         fm = self.fm
@@ -138,7 +139,9 @@ class _StabilityFunctions:
             e_chain = reduced_hessian_min_eig(h.toarray(), j[keep], [], [])
             e = min(e_tube, e_chain)
         else:
-            h, j = (to_scipy(a) for a in self.h_all(x, p, lam_g))
+            h = to_scipy(self.hess_l(x, p, 1.0, lam_g))  # upper triangle
+            h = h + sp.triu(h, 1).T
+            j = to_scipy(self.jac_g(x, p)[1])
             n_eq = fm.ineq_rows.start
             keep = np.concatenate([np.arange(n_eq), active_ineq]).astype(int)
             e = reduced_hessian_min_eig(h, j.tocsr()[keep], self.tube_states, np.arange(fm.n_tube_rows))
