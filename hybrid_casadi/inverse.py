@@ -1,0 +1,370 @@
+"""Inverse kinematics on the mechanics model, including magnet placement (paper III-B,
+design card "solve inverse kinematics including magnet placement").
+
+Unknowns: the tendon tensions (0 <= tau <= ik.max_tension), the base rotation phi, the
+external magnet's unit dipole direction and, with ``place_magnet``, its position (kept
+in the allowed region of the ``[ik]`` table). The mechanical equilibrium is written as
+constraints of the same NLP, not as an inner minimisation:
+
+* coupled:    grad_x [U_tube + U_chain + lambda^T h(x)] = 0,  h(x) = 0
+* sequential: grad_y [U_tube + lambda^T c(y)] = 0, c(y) = 0 (the tube alone) and
+              grad_z [U_chain + mu^T h_c(y, z)] = 0, h_c = 0 (the chain on that tube)
+
+with h the tube kinematics and chain equalities (unit dipoles, touching balls, wire).
+The non-penetration inequalities are kept as plain constraints (an equilibrium with an
+active non-adjacent contact is not sought here); the round trip re-checks everything.
+
+Objective (dimensionless): (|tip - p_g| / 0.1 mm)^2 + w (1 - v . v_g) / (1 - cos 0.5 deg)
++ a small regularisation: least tension (sum (tau / tau_max)^2) or the magnet as far from
+the goal as allowed (-(|p_m - p_g| / d_max)^2). The goal is thus a stiff penalty whose
+residual is reported; a reachable goal is met exactly up to the regularisation.
+
+Initial guess: the closed-form IK (section III-B), turned into a magnet direction that
+makes that field at the tube tip, then a forward solve from those inputs.
+After the solve a forward re-solve from the found inputs (the round trip) gives
+`position_error`, `direction_error` and stability; only a stable, reproducing solution
+within 0.1 mm and 0.5 deg is `solved`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+import casadi as ca
+import numpy as np
+
+from . import closedform as cf
+from .field import magnet_field
+from .nlp import HybridStructure, Mechanics, chain_parameters, structure_for
+from .packing import Pack
+from .params import Problem
+from .solve import CompiledNLP, ipopt_options
+from .statics import get_model, result_object, solve_forward
+from .tube import tube_parameters
+from .validation import ProblemError
+
+POSITION_TOL = 1e-4  # m
+DIRECTION_TOL = math.radians(0.5)
+_CACHE: dict = {}
+
+
+@dataclass(frozen=True)
+class IKStructure:
+    hybrid: HybridStructure
+    place_magnet: bool
+    regularization: str
+    keepout_plane: bool
+    keepout_sphere: bool
+
+
+class IKModel:
+    """The compiled IK NLP for one structure."""
+
+    def __init__(self, st: IKStructure, tol: float = 1e-10, max_iter: int = 300):
+        t0 = time.perf_counter()
+        hs = st.hybrid
+        self.structure = st
+        var, par = Pack("x"), Pack("p")
+        nt = hs.tube.tendons
+        tension = var.add("ik_tension", nt)
+        phi = var.add("ik_phi", 1)
+        mdir = var.add("ik_magnet_direction", 3)
+        if st.place_magnet:  # scaled by the tube length like every position variable
+            mpos = var.add("ik_magnet_position", 3) * par.add("ik_length_scale", 1)
+        else:
+            mpos = par.add("magnet_position", 3)
+        base_p = par.add("ik_base_position", 3)  # / L
+        base = ca.vertcat(base_p, ca.cos(phi / 2), 0, 0, ca.sin(phi / 2))
+        mech = Mechanics(hs, var, par, {"tension": tension, "base": base,
+                                        "magnet_direction": mdir, "magnet_position": mpos})
+        self.mech = mech
+        tube = mech.tube
+        e_ref = tube.energy_ref
+        c = tube.constraints
+        eq = ca.vertcat(*mech.eq)
+        y, z = mech.tube_vector(), mech.chain_vector()
+        if hs.model == "coupled":
+            h = ca.vertcat(c, eq)
+            lam = var.add("ik_lambda", h.numel())
+            lag = (mech.energy_tube + mech.energy_chain) / e_ref + ca.dot(lam, h)
+            kkt = ca.gradient(lag, ca.vertcat(y, z))
+            g_eq = [h, kkt]
+        else:
+            lam_t = var.add("ik_lambda_tube", c.numel())
+            mu = var.add("ik_mu_chain", eq.numel())
+            kkt_t = ca.gradient(mech.energy_tube / e_ref + ca.dot(lam_t, c), y)
+            kkt_c = ca.gradient(mech.energy_chain / e_ref + ca.dot(mu, eq), z)
+            g_eq = [c, eq, kkt_t, kkt_c]
+        g_eq.append(ca.dot(mdir, mdir) - 1)
+        goal = par.add("ik_goal", 3)
+        goal_dir = par.add("ik_goal_direction", 3)
+        weights = par.add("ik_weights", 4)  # direction weight, regularisation weight, tau_max, d_max
+        region = par.add("ik_region", 12)  # dmin, dmax, plane point(3), normal(3), sphere c(3), r
+        P = mech.positions
+        tip = P[-1]
+        link = P[-1] - P[-2] if len(P) > 1 else tip - tube.node_position(hs.tube.intervals)
+        tip_dir = link / ca.norm_2(link)
+        f = ca.sumsqr(tip - goal) / POSITION_TOL**2
+        f += weights[0] * (1 - ca.dot(tip_dir, goal_dir)) / (1 - math.cos(DIRECTION_TOL))
+        if st.regularization == "far" and st.place_magnet:
+            f -= weights[1] * ca.sumsqr(mpos - goal) / weights[3] ** 2
+        else:
+            f += weights[1] * ca.sumsqr(tension) / weights[2] ** 2
+        g_in = list(mech.ineq)
+        if st.place_magnet:
+            dist2 = ca.sumsqr(mpos - goal)
+            g_in.append(dist2 / region[0] ** 2 - 1)  # >= min distance
+            g_in.append(1 - dist2 / region[1] ** 2)  # <= max distance
+            if st.keepout_plane:
+                g_in.append(ca.dot(mpos - region[2:5], region[5:8]))
+            if st.keepout_sphere:
+                g_in.append(ca.sumsqr(mpos - region[8:11]) / region[11] ** 2 - 1)
+        geq = ca.vertcat(*g_eq)
+        gin = ca.vertcat(*g_in) if g_in else ca.SX(0, 1)
+        g = ca.vertcat(geq, gin)
+        lbg = np.zeros(g.numel())
+        ubg = np.concatenate([np.zeros(geq.numel()), np.full(gin.numel(), np.inf)])
+        self.var, self.par = var, par
+        self.nlp = CompiledNLP(var.vector, par.vector, f, g, lbg, ubg, ipopt_options(tol, max_iter))
+        self.field_at_tip = ca.Function("field_tip", [var.vector, par.vector], [mech.field_at_tip])
+        self.last = None
+        self.build_seconds = time.perf_counter() - t0
+
+    def bounds(self, problem: Problem, goal):
+        nt = self.structure.hybrid.tube.tendons
+        lo = {"ik_tension": np.zeros(nt), "ik_phi": [-4 * math.pi], "ik_magnet_direction": -np.ones(3)}
+        hi = {"ik_tension": np.full(nt, problem.ik.max_tension), "ik_phi": [4 * math.pi],
+              "ik_magnet_direction": np.ones(3)}
+        if self.structure.place_magnet:  # a box around the allowed shell
+            L, dmax = problem.tube.length, problem.ik.magnet_max_distance
+            lo["ik_magnet_position"] = (np.asarray(goal) - dmax) / L
+            hi["ik_magnet_position"] = (np.asarray(goal) + dmax) / L
+        return self.var.pack(lo, default=-np.inf), self.var.pack(hi, default=np.inf)
+
+    def parameters(self, problem: Problem, nodes_s, goal, goal_dir) -> np.ndarray:
+        values = tube_parameters(problem, nodes_s)
+        values.update(chain_parameters(problem))
+        ik = problem.ik
+        values["ik_base_position"] = np.asarray(problem.tube.base_position) / problem.tube.length
+        values["ik_length_scale"] = problem.tube.length
+        values["ik_goal"] = goal
+        values["ik_goal_direction"] = goal_dir
+        values["ik_weights"] = [ik.direction_weight, 1e-4, ik.max_tension, ik.magnet_max_distance]
+        normal = np.asarray(ik.keepout_normal if ik.keepout_normal is not None else (0, 0, 1.0))
+        centre = ik.keepout_sphere_center if ik.keepout_sphere_center is not None else (0, 0, 0)
+        values["ik_region"] = [ik.magnet_min_distance, ik.magnet_max_distance,
+                               *ik.keepout_point, *(normal / np.linalg.norm(normal)),
+                               *centre, max(ik.keepout_sphere_radius, 1e-9)]
+        return self.par.pack(values)
+
+
+def ik_structure(problem: Problem, model: str, place_magnet: bool) -> tuple[IKStructure, np.ndarray]:
+    hs, nodes_s = structure_for(problem, model)
+    ik = problem.ik
+    return IKStructure(hs, place_magnet, ik.regularization, ik.keepout_normal is not None,
+                       ik.keepout_sphere_center is not None and ik.keepout_sphere_radius > 0), nodes_s
+
+
+def get_ik_model(st: IKStructure, problem: Problem) -> IKModel:
+    key = (st, problem.solver.tolerance)
+    if key not in _CACHE:
+        _CACHE[key] = IKModel(st, problem.solver.tolerance)
+    return _CACHE[key]
+
+
+# ---------------------------------------------------------------------- helpers
+def with_inputs(problem: Problem, tensions, phi, magnet_direction, magnet_position=None) -> Problem:
+    """A copy of the problem with the IK inputs applied."""
+    p = problem.with_tensions(tensions)
+    p = replace(p, tube=replace(p.tube, base_rotation=float(phi)))
+    d = np.asarray(magnet_direction, float)
+    d = d / np.linalg.norm(d)
+    mag = replace(p.magnet, direction=tuple(float(v) for v in d))
+    if magnet_position is not None:
+        mag = replace(mag, position=tuple(float(v) for v in magnet_position))
+    return replace(p, magnet=mag)
+
+
+def magnet_direction_for_field(magnet_position, point, field_direction) -> np.ndarray:
+    """Dipole direction m^ making the field at `point` point along `field_direction`:
+    B ~ (3 r^ r^T - I) m, whose inverse is (3/2 r^ r^T - I)."""
+    r = np.asarray(point, float) - np.asarray(magnet_position, float)
+    r /= np.linalg.norm(r)
+    m = (1.5 * np.outer(r, r) - np.eye(3)) @ np.asarray(field_direction, float)
+    return m / np.linalg.norm(m)
+
+
+def closed_form_guess(problem: Problem, goal, goal_dir) -> dict:
+    """Inputs from the closed-form IK (or its closest pose when it has no exact solution)."""
+    rb = cf._robot(problem)
+    sol = cf.inverse_kinematics(goal, goal_dir, theta_t=rb.theta_t, length=rb.length,
+                                offset=rb.offset, bending_stiffness=rb.ei,
+                                max_tension=rb.max_tension, n=rb.n, ball_diameter=rb.d,
+                                base=rb.base, paper_checks=False)
+    nt = len(problem.tube.tendons)
+    if bool(sol.feasible):
+        tensions = [float(sol.tension)] + [0.0] * (nt - 1)
+        phi = float(sol.phi)
+    else:
+        close = cf._closest(problem, goal, goal_dir)
+        tensions, phi = close["tendon_tensions"], close["base_rotation"]
+    return {"tensions": tensions[:nt], "phi": phi, "field_direction": np.asarray(goal_dir, float)}
+
+
+# ---------------------------------------------------------------------- solve
+def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
+             place_magnet: bool = False, warm: bool = False):
+    """Solve the IK NLP; returns (ik model, report, inputs dict, parameters, nodes)."""
+    if not problem.has_chain or problem.magnet is None:
+        raise ProblemError(f"{problem.source}: chain: inverse kinematics on the mechanics model "
+                           "needs a ball chain and a magnet")
+    if not problem.tube.tendons:
+        raise ProblemError(f"{problem.source}: tube.tendons: inverse kinematics needs a tendon")
+    if problem.chain.extended_balls < 1:
+        raise ProblemError(f"{problem.source}: chain.extended_balls: inverse kinematics needs at "
+                           "least one extended ball")
+    goal = np.asarray(goal, float)
+    goal_dir = np.asarray(goal_dir, float)
+    goal_dir = goal_dir / np.linalg.norm(goal_dir)
+    st, nodes_s = ik_structure(problem, model, place_magnet)
+    ikm = get_ik_model(st, problem)
+    p = ikm.parameters(problem, nodes_s, goal, goal_dir)
+    lbx, ubx = ikm.bounds(problem, goal)
+    if warm and ikm.last is not None:
+        x0, lam_g0, lam_x0 = ikm.last.x, ikm.last.lam_g, ikm.last.lam_x
+    else:
+        x0, lam_g0, lam_x0 = _initial_point(ikm, problem, goal, goal_dir, model), None, None
+    rep = ikm.nlp.solve(x0, p, lbx, ubx, lam_g0=lam_g0, lam_x0=lam_x0)
+    if not rep.success and lam_g0 is not None:  # a failed warm start: try from the closed form
+        x0 = _initial_point(ikm, problem, goal, goal_dir, model)
+        rep = ikm.nlp.solve(x0, p, lbx, ubx)
+    sol = ikm.var.unpack(rep.x)
+    inputs = {"tensions": sol["ik_tension"], "phi": float(sol["ik_phi"][0]),
+              "magnet_direction": sol["ik_magnet_direction"] / np.linalg.norm(sol["ik_magnet_direction"]),
+              "magnet_position": sol["ik_magnet_position"] * problem.tube.length if place_magnet
+              else np.asarray(problem.magnet.position)}
+    inputs["field_direction"] = np.asarray(ikm.field_at_tip(rep.x, p)).ravel()
+    inputs["field_direction"] /= np.linalg.norm(inputs["field_direction"])
+    ikm.last = rep
+    return ikm, rep, inputs, p, nodes_s, sol
+
+
+def _initial_point(ikm: IKModel, problem, goal, goal_dir, model) -> np.ndarray:
+    guess = closed_form_guess(problem, goal, goal_dir)
+    tube_tip = cf.forward_result(problem, tensions=guess["tensions"], base_rotation=guess["phi"])["tube_tip"]
+    mdir = magnet_direction_for_field(problem.magnet.position, tube_tip, guess["field_direction"])
+    if problem.chain.polarity == "proximal":
+        mdir = -mdir
+    start = with_inputs(problem, guess["tensions"], guess["phi"], mdir)
+    fm, rep, p, _ = solve_forward(start, model)
+    values = fm.var.unpack(rep.x)
+    values["ik_tension"] = guess["tensions"]
+    values["ik_phi"] = [guess["phi"]]
+    values["ik_magnet_direction"] = mdir
+    values["ik_magnet_position"] = np.asarray(problem.magnet.position) / problem.tube.length
+    n_c = ikm.mech.tube.constraints.numel()
+    lam = rep.lam_g
+    if model == "coupled":
+        values["ik_lambda"] = np.concatenate([lam[:n_c], lam[fm.eq_rows]])
+    else:
+        values["ik_lambda_tube"] = values.get("tube_lam", lam[:n_c])
+        values["ik_mu_chain"] = lam[fm.eq_rows]
+    return ikm.var.pack(values)
+
+
+def ik_result(problem: Problem, goal, direction, model: str = "sequential",
+              place_magnet: bool = False, warm: bool = False) -> dict:
+    """The INTERFACE.md `ik` object: solve, then re-solve forward from the found inputs."""
+    t0 = time.perf_counter()
+    goal = np.asarray(goal, float)
+    v = np.asarray(direction, float)
+    if not (np.all(np.isfinite(goal)) and np.all(np.isfinite(v))) or not np.any(v):
+        raise ProblemError("ik: --goal and --direction need three finite numbers each, "
+                           "the direction non-zero")
+    v = v / np.linalg.norm(v)
+    ikm, rep, inputs, p, nodes_s, sol = solve_ik(problem, goal, v, model, place_magnet, warm)
+    found = with_inputs(problem, inputs["tensions"], inputs["phi"], inputs["magnet_direction"],
+                        inputs["magnet_position"] if place_magnet else None)
+    fwd = _round_trip(found, model, ikm, sol)
+    tip = np.asarray(fwd["tip"])
+    tdir = np.asarray(fwd["tip_direction"])
+    pos_err = float(np.linalg.norm(tip - goal))
+    dir_err = float(np.arccos(np.clip(tdir @ v, -1.0, 1.0)))
+    reasons = []
+    if not rep.success:
+        reasons.append(f"IPOPT: {rep.status} (max constraint violation {rep.max_violation:.2e})")
+    if fwd["status"] != "solved":
+        reasons.append(f"forward re-solve failed: {fwd.get('reason')}")
+    elif not fwd["stable"]:
+        reasons.append("the equilibrium found is not a stable minimum")
+    if pos_err > POSITION_TOL:
+        reasons.append(f"position residual {1e3 * pos_err:.3f} mm > {1e3 * POSITION_TOL:.1f} mm")
+    if dir_err > DIRECTION_TOL:
+        reasons.append(f"direction residual {math.degrees(dir_err):.3f} deg > "
+                       f"{math.degrees(DIRECTION_TOL):.1f} deg")
+    at_bound = [f"tendon {i} at {'zero' if t < 1e-6 else 'ik.max_tension'}"
+                for i, t in enumerate(inputs["tensions"])
+                if t < 1e-6 or t > problem.ik.max_tension - 1e-6]
+    if reasons:
+        unreachable = rep.success and fwd["status"] == "solved" and fwd["stable"]
+        status = "unreachable" if unreachable else "failed"
+        cfr = cf.ik_result(problem, goal, v)
+        if cfr["status"] != "solved":
+            reasons.append(f"closed form: {cfr['reason']}")
+        if at_bound:
+            reasons.append("bounds active: " + ", ".join(at_bound))
+        if place_magnet:
+            reasons.append("magnet region: distance to goal "
+                           f"{np.linalg.norm(inputs['magnet_position'] - goal):.3f} m")
+    else:
+        status = "solved"
+    out = {
+        "model": model,
+        "status": status,
+        "reason": "; ".join(reasons) if reasons else None,
+        "goal": goal.tolist(),
+        "direction": v.tolist(),
+        "tendon_tensions": [float(t) for t in inputs["tensions"]],
+        "base_rotation": float(inputs["phi"]),
+        "field_direction": inputs["field_direction"].tolist(),
+        "magnet": {"position": [float(c) for c in inputs["magnet_position"]],
+                   "direction": [float(c) for c in inputs["magnet_direction"]]},
+        "tip": tip.tolist(),
+        "tip_direction": tdir.tolist(),
+        "position_error": pos_err,
+        "direction_error": dir_err,
+        "stable": fwd.get("stable"),
+        "forward": fwd,
+        "solver": rep.as_dict() | {"seconds": time.perf_counter() - t0,
+                                   "ipopt_seconds": rep.seconds,
+                                   "objective": rep.f},
+        "units": {"length": "m", "angle": "rad", "force": "N"},
+    }
+    if status != "solved":
+        out["closest"] = {"tip": tip.tolist(), "tip_direction": tdir.tolist(),
+                          "distance": pos_err, "direction_error": dir_err}
+    return out
+
+
+def _round_trip(found: Problem, model: str, ikm: IKModel, sol: dict) -> dict:
+    """Forward statics from the found inputs, started at the IK's mechanical state: an
+    energy minimisation, so a saddle or a non-equilibrium moves away and is caught."""
+    st, nodes_s = structure_for(found, model)
+    fm = get_model(st, found.solver.tolerance, found.solver.max_iterations)
+    p = fm.parameters(found, nodes_s)
+    values = {k: v for k, v in sol.items() if k in fm.var.blocks}
+    if model == "sequential":
+        values["tube_lam"] = sol["ik_lambda_tube"]
+    x0 = fm.var.pack(values)
+    t0 = time.perf_counter()
+    rep = fm.nlp.solve(x0, p)
+    if rep.success:
+        rep.stable, rep.min_eig = fm.stability(rep.x, p, rep.lam_g)
+    return result_object(found, model, fm, rep, p, nodes_s, time.perf_counter() - t0)
+
+
+def field_direction_at_tip(problem: Problem, result: dict) -> np.ndarray:
+    b = magnet_field(problem.magnet, np.asarray(result["tube_tip"]))
+    return b / np.linalg.norm(b)
