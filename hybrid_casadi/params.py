@@ -163,7 +163,7 @@ class Environment:
 
 @dataclass(frozen=True)
 class SolverOptions:
-    nodes: int = 40
+    nodes: int = 20
     tolerance: float = 1e-10
     max_iterations: int = 500
     starts: int = 1

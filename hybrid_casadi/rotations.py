@@ -38,10 +38,12 @@ def quat_rotate(q, v):
     return ca.mtimes(quat_to_rot(q), v)
 
 
-def quat_to_rot_np(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices of (..., 4) quaternions (normalised first)."""
+def quat_to_rot_np(q: np.ndarray, normalize: bool = True) -> np.ndarray:
+    """Rotation matrices of (..., 4) quaternions (normalised first unless `normalize` is
+    False: then the matrix is the one the NLP uses, orthonormal only if |q| = 1)."""
     q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    if normalize:
+        q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = np.moveaxis(q, -1, 0)
     return np.stack(
         [
@@ -76,6 +78,24 @@ def rot_to_quat_np(r: np.ndarray) -> np.ndarray:
 def rot_z_np(angle: float) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def expm_twist_np(u: np.ndarray, v: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact pose after arc length s of a rod with constant body strains (u, v):
+    R = exp(s [u]x) (Rodrigues), p = (s I + (1 - cos t)/|u|^2 [u]x + (t - sin t)/|u|^3 [u]x^2) v,
+    t = s |u| (series near |u| = 0)."""
+    w = np.linalg.norm(u)
+    U = skew_np(u)
+    t = s * w
+    if t < 1e-6:
+        a, b = s - s * t**2 / 6, s**2 / 2 - s**2 * t**2 / 24
+        c = s**3 / 6 - s**3 * t**2 / 120
+        R = np.eye(3) + s * U + 0.5 * s**2 * U @ U
+    else:
+        a, b, c = np.sin(t) / w, (1 - np.cos(t)) / w**2, (t - np.sin(t)) / w**3
+        R = np.eye(3) + a * U + b * U @ U
+    p = (s * np.eye(3) + b * U + c * U @ U) @ v
+    return R, p
 
 
 def skew_np(u: np.ndarray) -> np.ndarray:

@@ -282,7 +282,7 @@ def result_object(problem, model, fm, rep, p, nodes_s, seconds) -> dict:
     node_p, node_q = out["node_p"], out["node_q"]
     R_tip = quat_to_rot_np(node_q[:, -1])
     qnorm_err = float(np.max(np.abs(np.linalg.norm(node_q, axis=0) - 1.0)))
-    Rs = quat_to_rot_np(node_q.T)
+    Rs = quat_to_rot_np(node_q.T, normalize=False)
     orth_err = float(np.max(np.abs(np.einsum("nji,njk->nik", Rs, Rs) - np.eye(3))))
     reasons = []
     if not rep.success:

@@ -43,11 +43,17 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
-from scipy.linalg import expm
 
 from .packing import Pack
 from .params import Problem
-from .rotations import quat_derivative, quat_mul, quat_to_rot, rot_to_quat_np, rot_z_np, skew_np
+from .rotations import (
+    expm_twist_np,
+    quat_derivative,
+    quat_mul,
+    quat_to_rot,
+    rot_to_quat_np,
+    rot_z_np,
+)
 
 GAUSS_C = (0.5 - math.sqrt(3) / 6, 0.5 + math.sqrt(3) / 6)
 GAUSS_A = ((0.25, 0.25 - math.sqrt(3) / 6), (0.25 + math.sqrt(3) / 6, 0.25))
@@ -242,16 +248,12 @@ def constant_strain_guess(problem: Problem, nodes_s: np.ndarray) -> dict:
         u += t.tension * np.cross(E3, t.body_offset) / K[3]
         total += t.tension
     v = E3 * (1.0 - total / K[2])
-    twist = np.zeros((4, 4))
-    twist[:3, :3] = skew_np(u)
-    twist[:3, 3] = v
-    g0 = np.eye(4)
-    g0[:3, :3] = rot_z_np(tube.base_rotation)
-    g0[:3, 3] = tube.base_position
+    R0 = rot_z_np(tube.base_rotation)
+    p0 = np.asarray(tube.base_position, dtype=float)
 
     def state(s):
-        g = g0 @ expm(twist * s)
-        return np.concatenate([g[:3, 3] / L, rot_to_quat_np(g[:3, :3])])
+        R, p = expm_twist_np(u, v, s)
+        return np.concatenate([(p0 + R0 @ p) / L, rot_to_quat_np(R0 @ R)])
 
     n = len(nodes_s) - 1
     X = np.zeros((7, n))

@@ -27,6 +27,7 @@ from scipy.spatial.transform import Rotation
 from scipy.special import ellipeinc, ellipkinc
 
 from hybrid_casadi import load_problem
+from hybrid_casadi.params import SolverOptions
 from hybrid_casadi.rotations import quat_to_rot_np
 from hybrid_casadi.statics import forward_result, solve_forward
 
@@ -223,10 +224,11 @@ ROBOT = [
 
 @pytest.fixture(scope="module")
 def robot_reference():
-    """The shooting solution, output at the 40-node grid (loads on nodes, uniform between)."""
+    """The shooting solution, output at the default grid (loads on nodes, uniform between)."""
     prob = tube_problem(*ROBOT)
     L = prob.tube.length
-    grid = np.concatenate([np.linspace(0, L / 2, 21), np.linspace(L / 2, L, 21)[1:]])
+    half = prob.solver.nodes // 2 + 1
+    grid = np.concatenate([np.linspace(0, L / 2, half), np.linspace(L / 2, L, half)[1:]])
     ref = shoot(prob, s_eval=grid)
     assert ref["residual"] < 1e-12
     return ref
@@ -242,17 +244,17 @@ def test_reference_shooting_force_unknowns_agree():
 
 def test_shooting_comparison(robot_reference):
     """3 tendons, gravity, a lateral tip force and a mid-length point load, precurvature,
-    phi != 0: the NLP at 40 nodes matches the shooting reference to 1e-7 m (tip) — and the
-    whole centreline and the tip frame."""
+    phi != 0: the NLP at the default node count matches the shooting reference to 1e-7 m
+    (tip) — and the whole centreline and the tip frame."""
     prob = tube_problem(*ROBOT)
-    assert prob.solver.nodes == 40
+    assert prob.solver.nodes == SolverOptions().nodes
     tip, R, node_p, nodes_s, _ = solve_tube(prob)
     assert np.abs(nodes_s - robot_reference["s"]).max() < 1e-15
     err = np.linalg.norm(tip - robot_reference["tip"])
     line = np.abs(node_p - robot_reference["p"]).max()
     rot = np.abs(R - robot_reference["tip_R"]).max()
-    print(f"\nshooting vs NLP (40 nodes): tip {err:.2e} m, centreline {line:.2e} m,"
-          f" frame {rot:.1e}")
+    print(f"\nshooting vs NLP ({prob.solver.nodes} nodes): tip {err:.2e} m, "
+          f"centreline {line:.2e} m, frame {rot:.1e}")
     assert err < 1e-7
     assert line < 1e-7
     assert rot < 1e-6
