@@ -358,8 +358,19 @@ def _round_trip(found: Problem, model: str, ikm: IKModel, sol: dict) -> dict:
     if model == "sequential":
         values["tube_lam"] = sol["ik_lambda_tube"]
     x0 = fm.var.pack(values)
+    # multipliers of the IK's equilibrium conditions are those of the forward problem
+    lam = np.zeros(fm.nlp.ng)
+    n_c = fm.n_tube_rows
+    if model == "coupled":
+        lam[:n_c] = sol["ik_lambda"][:n_c]
+        lam[fm.eq_rows] = sol["ik_lambda"][n_c:]
+    else:
+        lam[:n_c] = sol["ik_lambda_tube"]
+        lam[fm.eq_rows] = sol["ik_mu_chain"]
     t0 = time.perf_counter()
-    rep = fm.nlp.solve(x0, p)
+    rep = fm.nlp.solve(x0, p, lam_g0=lam)
+    if not rep.success:  # not an equilibrium IPOPT can confirm from there: a plain solve
+        rep = fm.nlp.solve(x0, p)
     if rep.success:
         rep.stable, rep.min_eig = fm.stability(rep.x, p, rep.lam_g)
     return result_object(found, model, fm, rep, p, nodes_s, time.perf_counter() - t0)

@@ -15,6 +15,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from threadpoolctl import threadpool_limits
 
 
 def to_scipy(m) -> sp.csc_matrix:
@@ -51,6 +52,11 @@ def tangent_basis(J, dep_cols, dep_rows) -> np.ndarray:
 def reduced_hessian_min_eig(H, J, dep_cols, dep_rows) -> float:
     """Smallest eigenvalue of the Hessian restricted to the tangent space, relative to the
     largest |eigenvalue| (generalised problem Z^T H Z x = lambda Z^T Z x)."""
+    with threadpool_limits(limits=1):
+        return _reduced_hessian_min_eig(H, J, dep_cols, dep_rows)
+
+
+def _reduced_hessian_min_eig(H, J, dep_cols, dep_rows) -> float:
     Z = tangent_basis(J, dep_cols, dep_rows)
     if Z.shape[1] == 0:
         return 1.0

@@ -206,6 +206,15 @@ def solve_forward(problem: Problem, model: str = "sequential", starts: int | Non
     fm = get_model(structure, opts.tolerance, opts.max_iterations)
     tube_fm = get_model(HybridStructure(structure.tube, "tube"), opts.tolerance, opts.max_iterations)
     load_qref = None
+    if (warm and model_eff != "tube" and not any(structure.tube.load_moments)
+            and fm.last is not None and fm.last.success):
+        # warm start of the whole problem from its last solution: no tube pre-solve needed
+        p = fm.parameters(problem, nodes_s)
+        rep = fm.nlp.solve(fm.last.x, p, lam_g0=fm.last.lam_g, lam_x0=fm.last.lam_x)
+        if rep.success:
+            rep.stable, rep.min_eig = fm.stability(rep.x, p, rep.lam_g)
+            fm.last = rep
+            return fm, rep, p, nodes_s
     p_tube = tube_fm.parameters(problem, nodes_s)
     # 1. the tube alone (warm from its last solution when asked, else constant strain)
     if warm and tube_fm.last is not None and tube_fm.last.success:
