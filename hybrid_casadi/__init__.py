@@ -11,9 +11,9 @@ import os as _os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     _os.environ.setdefault(_var, "1")
 
-from .params import MU0, Chain, Environment, Magnet, PointLoad, Problem, Tendon, Tube
-from .problem import load_problem
-from .validation import ProblemError
+from .params import MU0, Chain, Environment, Magnet, PointLoad, Problem, Tendon, Tube  # noqa: E402
+from .problem import load_problem  # noqa: E402
+from .validation import ProblemError  # noqa: E402
 
 __all__ = ["MU0", "Chain", "Environment", "Magnet", "PointLoad", "Problem", "ProblemError",
            "Tendon", "Tube", "load_problem"]

@@ -265,6 +265,14 @@ def solve_forward(problem: Problem, model: str = "sequential", starts: int | Non
     return fm, best, p, nodes_s
 
 
+def _contact_label(label: tuple) -> list:
+    """[i, j] for two balls; [i, "tube_node_k"] or [i, "tube_tip_face"] for a ball and the tube."""
+    kind, ball, other = label
+    if kind == "balls":
+        return [ball, other]
+    return [ball, f"tube_node_{other}" if kind == "tube" else "tube_tip_face"]
+
+
 def _better(a: SolveReport, b: SolveReport) -> bool:
     ka = (a.success and a.stable, a.success, -a.f)
     kb = (b.success and b.stable, b.success, -b.f)
@@ -344,10 +352,8 @@ def result_object(problem, model, fm, rep, p, nodes_s, seconds) -> dict:
         g = np.asarray(fm.nlp.g_function(rep.x, p)).ravel()
         labels = fm.mech.ineq_labels
         ineq_g = g[fm.ineq_rows]
-        result["active_contacts"] = [
-            [lab[1], lab[2]] if lab[0] == "balls" else [lab[1], f"tube_node_{lab[2]}" if lab[0] == "tube" else "tube_tip_face"]
-            for lab, val in zip(labels, ineq_g, strict=True) if val < 1e-6
-        ]
+        result["active_contacts"] = [_contact_label(lab) for lab, val in zip(labels, ineq_g, strict=True)
+                                     if val < 1e-6]
         if fm.mech.wire_index is not None:
             row = fm.eq_rows.start + fm.mech.wire_index
             e_ref = problem.tube.bending_stiffness / problem.tube.length
