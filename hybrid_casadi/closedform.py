@@ -41,8 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-MU0 = 4e-7 * math.pi
-"""Vacuum permeability, T m / A (same value as ``hybrid_casadi.params.MU0``)."""
+from .field import dipole_field
 
 K_PEAK = 2.331122370414423
 """Bending angle (rad) where the lateral tip offset l (1 - cos k) / k peaks (k sin k = 1 - cos k).
@@ -97,20 +96,6 @@ def _arc_factors(k):
     sh, ch = np.sin(h), np.cos(h)
     sinc = np.divide(sh, h, out=np.ones_like(sh), where=h != 0)
     return sh * sinc, ch * sinc
-
-
-def dipole_field(r, moment) -> np.ndarray:
-    """Point-dipole field B(r) = mu0 / (4 pi |r|^3) (3 r^ r^T - I) mu, T.
-
-    r : (..., 3) m, from the dipole to the field point; moment : (3,) or (..., 3) A m^2.
-    Returns (..., 3). Exact outside a uniformly magnetised sphere; only approximate for the
-    external cylinder (NOTES 3).
-    """
-    r, m = _as(r), _as(moment)
-    d2 = np.sum(r * r, axis=-1, keepdims=True)
-    d = np.sqrt(d2)
-    mr = np.sum(m * r, axis=-1, keepdims=True)
-    return MU0 / (4.0 * math.pi) * (3.0 * mr * r / d2 - m) / (d2 * d)
 
 
 # --------------------------------------------------------------------------- tube
