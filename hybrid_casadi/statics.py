@@ -170,7 +170,8 @@ def chain_guess(problem: Problem, fm: ForwardModel, tube_x: np.ndarray, p: np.nd
     R_tip = quat_to_rot_np(node_q[:, -1])
     t_tip = R_tip[:, 2]
     b = np.asarray(out["field_tip"]).ravel()
-    omega = sign * b / max(np.linalg.norm(b), 1e-30)
+    # no field: the chain continues the tube; else it points along sign * B^
+    omega = sign * b / np.linalg.norm(b) if np.linalg.norm(b) > 1e-12 else t_tip.copy()
     if rng is not None:
         omega = omega + 0.8 * rng.normal(size=3)
         omega /= np.linalg.norm(omega)
