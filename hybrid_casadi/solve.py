@@ -56,6 +56,10 @@ class CompiledNLP:
         nlp = {"x": x, "p": p, "f": f, "g": g}
         self.solver = ca.nlpsol("solver", "ipopt", nlp, options)
         warm = dict(options)
+        # the warm solver shares the derivative functions of the first (no second derivation)
+        warm.update({"grad_f": self.solver.get_function("nlp_grad_f"),
+                     "jac_g": self.solver.get_function("nlp_jac_g"),
+                     "hess_lag": self.solver.get_function("nlp_hess_l")})
         warm.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                      "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-7,
                      "ipopt.warm_start_slack_bound_push": 1e-9})

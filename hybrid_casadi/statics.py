@@ -18,6 +18,9 @@ from .stability import reduced_hessian_min_eig, to_scipy
 from .tube import constant_strain_guess, tube_parameters
 
 _CACHE: dict = {}
+# the chain pre-solve converges most reliably with a monotone barrier from mu = 1e-3
+# (measured over the paper's cases: 22-38 iterations, against up to 419 adaptive)
+_CHAIN_IPOPT = {"ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-3}
 
 
 class ForwardModel:
@@ -53,7 +56,10 @@ class ForwardModel:
         self.var, self.par = var, par
         x, p = var.vector, par.vector
         self.x_sym, self.p_sym, self.f_sym, self.g_sym = x, p, f, g
-        self.nlp = CompiledNLP(x, p, f, g, lbg, ubg, ipopt_options(tol, max_iter))
+        options = ipopt_options(tol, max_iter)
+        if st.model == "sequential":
+            options["hess_lag"] = _sequential_hessian(x, p, f, g, slice(self.n_tube_rows, n_eq - eq.numel()))
+        self.nlp = CompiledNLP(x, p, f, g, lbg, ubg, options)
         n = st.tube.intervals
         tube = mech.tube
         outs = {
@@ -74,6 +80,8 @@ class ForwardModel:
         self.output_names = list(outs)
         self.outputs = ca.Function("outputs", [x, p], list(outs.values()))
         self._stability = None
+        self._chain_nlp = None
+        self.presolve_iterations = 0
         self.last: SolveReport | None = None
         self.build_seconds = time.perf_counter() - t0
 
@@ -83,6 +91,45 @@ class ForwardModel:
         if self.mech.positions:
             values.update(chain_parameters(problem))
         return self.par.pack(values)
+
+    def presolve_chain(self, x0, p, tube_lam_g):
+        """Minimise the chain energy on the tube of `x0` held fixed (a small NLP over the chain
+        variables only). Returns the start and constraint multipliers for the full NLP."""
+        if self._chain_nlp is None:
+            mech = self.mech
+            z_names = [n for n in ("dipoles", "ext_P", "xi") if n in self.var.blocks]
+            self._z_idx = np.concatenate([np.arange(self.var.size)[self.var.slice(n)] for n in z_names])
+            fixed = np.setdiff1d(np.arange(self.var.size), self._z_idx)
+            xs = self.x_sym
+            z = ca.vertcat(*[xs[int(i)] for i in self._z_idx])
+            y = ca.vertcat(*[xs[int(i)] for i in fixed])
+            self._fixed_idx = fixed
+            rows = ca.vertcat(self.g_sym[self.eq_rows], self.g_sym[self.ineq_rows])
+            n_eq = self.eq_rows.stop - self.eq_rows.start
+            lbg = np.zeros(rows.numel())
+            ubg = np.concatenate([np.zeros(n_eq), np.full(rows.numel() - n_eq, np.inf)])
+            self._chain_nlp = CompiledNLP(z, ca.vertcat(self.p_sym, y), mech.energy_chain / mech.tube.energy_ref,
+                                          rows, lbg, ubg,
+                                          ipopt_options(self.key[1], self.key[2], extra=_CHAIN_IPOPT))
+        x0 = np.asarray(x0, float)
+        rep = self._chain_nlp.solve(x0[self._z_idx], np.concatenate([p, x0[self._fixed_idx]]))
+        self.presolve_iterations = rep.iterations
+        lam = np.zeros(self.nlp.ng)
+        lam[: self.n_tube_rows] = tube_lam_g
+        if not rep.success:
+            return x0, None
+        x = x0.copy()
+        x[self._z_idx] = rep.x
+        n_eq = self.eq_rows.stop - self.eq_rows.start
+        lam[self.eq_rows] = rep.lam_g[:n_eq]
+        lam[self.ineq_rows] = rep.lam_g[n_eq:]
+        return x, lam
+
+    def folded(self, x, p) -> bool:
+        """Is a non-adjacent ball-ball contact active (the chain folded onto itself)?"""
+        g = np.asarray(self.nlp.g_function(x, p)).ravel()[self.ineq_rows]
+        balls = np.array([lab[0] == "balls" for lab in self.mech.ineq_labels], dtype=bool)
+        return bool(np.any(g[balls] < 1e-6)) if balls.size else False
 
     def evaluate(self, x, p) -> dict:
         vals = self.outputs(x, p)
@@ -100,6 +147,26 @@ class ForwardModel:
         if self._stability is None:
             self._stability = _StabilityFunctions(self)
         return self._stability(x, p, lam_g)
+
+
+def _sequential_hessian(x, p, f, g, kkt_rows: slice) -> ca.Function:
+    """Hessian of the Lagrangian of the sequential NLP without the second derivatives of the
+    tube's stationarity rows (third derivatives of the tube energy).
+
+    Those rows are square and nonsingular in the tube variables and their multipliers, so
+    every tangent direction of the constraints has zero tube components: the dropped terms
+    (tube-tube blocks only) change neither the reduced Hessian, nor the primal Newton step,
+    nor the inertia IPOPT tests; they only cost symbolic work and fill.
+    """
+    lam_f = ca.SX.sym("lam_f")
+    lam_g = ca.SX.sym("lam_g", g.numel())
+    keep = np.ones(g.numel(), dtype=bool)
+    keep[kkt_rows] = False
+    rows = [int(i) for i in np.flatnonzero(keep)]
+    lag = lam_f * f + ca.dot(lam_g[rows], g[rows])
+    hess = ca.triu(ca.hessian(lag, x)[0])
+    return ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess],
+                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
 
 
 class _StabilityFunctions:
@@ -238,23 +305,35 @@ def solve_forward(problem: Problem, model: str = "sequential", starts: int | Non
                 break
         tube_fm.last = rep
         return tube_fm, rep, p_tube, nodes_s
-    # 2. the hybrid problem, one NLP
+    # 2. the chain on the tube-alone shape (a small NLP), then the hybrid problem, one NLP,
+    #    started there: the final equilibrium is always that of the one NLP
     p = fm.parameters(problem, nodes_s, load_qref)
     tube_values = tube_fm.var.unpack(tube_rep.x)
+    x_tube = fm.var.pack(tube_values)
     n_starts = max(1, starts or problem.solver.starts)
     best = None
     for k in range(n_starts):
-        if warm and k == 0 and fm.last is not None and fm.last.success:
-            rep = fm.nlp.solve(fm.last.x, p, lam_g0=fm.last.lam_g, lam_x0=fm.last.lam_x)
-        else:
-            rng = None if k == 0 else np.random.default_rng(seed + k)
-            x_tube = fm.var.pack(tube_values)
-            values = dict(tube_values)
-            values.update(chain_guess(problem, fm, x_tube, p, rng))
-            lam_g0 = None
-            if model_eff == "sequential":
-                values["tube_lam"] = tube_rep.lam_g
-            rep = fm.nlp.solve(fm.var.pack(values), p, lam_g0=lam_g0)
+        rng = None if k == 0 else np.random.default_rng(seed + k)
+        values = dict(tube_values)
+        values.update(chain_guess(problem, fm, x_tube, p, rng))
+        if model_eff == "sequential":
+            values["tube_lam"] = tube_rep.lam_g
+        x0 = fm.var.pack(values)
+        x0, lam_g0 = fm.presolve_chain(x0, p, tube_rep.lam_g)
+        rep = fm.nlp.solve(x0, p, lam_g0=lam_g0)
+        rep.presolve_iterations = fm.presolve_iterations
+        if not rep.success or fm.folded(rep.x, p):
+            # the pre-solved start failed or folded the chain into a non-adjacent contact:
+            # also solve from the plain closed-form start and keep the better minimum
+            plain = fm.nlp.solve(fm.var.pack(values), p)
+            if plain.success and (not rep.success or plain.f < rep.f - 1e-12):
+                rep = plain
+        for _ in range(30 if has_moments else 0):  # dead moments: re-solve with q_ref = q
+            p = fm.parameters(problem, nodes_s, _load_qref(fm, rep.x, p, structure))
+            new = fm.nlp.solve(rep.x, p, lam_g0=rep.lam_g, lam_x0=rep.lam_x)
+            moved, rep = np.max(np.abs(new.x - rep.x)), new
+            if moved < 1e-13:
+                break
         if rep.success:
             stable, eig = fm.stability(rep.x, p, rep.lam_g)
             rep.stable, rep.min_eig = stable, eig
@@ -326,6 +405,7 @@ def result_object(problem, model, fm, rep, p, nodes_s, seconds) -> dict:
         "stable": None,
         "active_contacts": [],
         "solver": rep.as_dict() | {"seconds": float(seconds), "ipopt_seconds": float(rep.seconds),
+                                   "chain_presolve_iterations": int(getattr(rep, "presolve_iterations", 0)),
                                    "orthonormality_error": orth_err,
                                    "quaternion_norm_error": qnorm_err},
         "units": {"length": "m", "energy": "J", "force": "N", "time": "s"},

@@ -38,6 +38,7 @@ inside balls fall on nodes (see `make_grid`).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -137,30 +138,18 @@ class TubeCollocation:
 
         cons, elastic, tendon, gravity = [], 0, 0, 0
         self.stage_p, self.stage_v = [], []
+        interval = _interval_function(st.tendons)
         for j in range(n):
             xj = self.base if j == 0 else X[:, j - 1]
-            h = self.h[j]
-            f = []
+            out = interval(xj, X[:, j], Y[:, 2 * j:2 * j + 2], W[:, 2 * j:2 * j + 2], self.h[j], L, self.K,
+                           self.u0, self.offsets, self.tension, self.rhoA, self.g)
+            cons.append(out[0])
+            elastic += out[1]
+            tendon += out[2]
+            gravity += out[3]
             for i in range(2):
-                y, w = Y[:, 2 * j + i], W[:, 2 * j + i]
-                v, u = w[:3], w[3:] / L
-                q = y[3:]
-                f.append(ca.vertcat(ca.mtimes(quat_to_rot(q), v), L * quat_derivative(q, u)))
-            for i in range(2):
-                ystage = xj + h * (GAUSS_A[i][0] * f[0] + GAUSS_A[i][1] * f[1])
-                cons.append(Y[:, 2 * j + i] - ystage)
-            cons.append(X[:, j] - (xj + h * (GAUSS_B[0] * f[0] + GAUSS_B[1] * f[1])))
-            for i in range(2):
-                y, w = Y[:, 2 * j + i], W[:, 2 * j + i]
-                v, u = w[:3], w[3:] / L
-                dv, du = v - ca.DM(E3), u - self.u0
-                weight = GAUSS_B[i] * h * L
-                elastic += weight * 0.5 * (ca.dot(self.K[:3] * dv, dv) + ca.dot(self.K[3:] * du, du))
-                for t in range(st.tendons):
-                    tendon += weight * self.tension[t] * ca.norm_2(v + ca.cross(u, self.offsets[:, t]))
-                gravity -= weight * self.rhoA * ca.dot(self.g, L * y[:3])
-                self.stage_p.append(L * y[:3])
-                self.stage_v.append(v)
+                self.stage_p.append(L * Y[:3, 2 * j + i])
+                self.stage_v.append(W[:3, 2 * j + i])
         loads = 0
         for k, node in enumerate(st.load_nodes):
             loads -= ca.dot(self.load_F[:, k], self.node_position(node))
@@ -194,6 +183,42 @@ class TubeCollocation:
             for i in range(2):
                 total += GAUSS_B[i] * self.h[j] * self.L * ca.norm_2(self.stage_v[2 * j + i])
         return total
+
+
+@functools.cache
+def _interval_function(tendons: int) -> ca.Function:
+    """One collocation interval as a CasADi function (inlined when called on SX symbols).
+
+    Inputs: start state x_j = (p/L, q), end state x_{j+1}, stage states Y (7x2), stage
+    strains W = (v, u L) (6x2), h (interval / L), L, K, u0, tendon offsets (3 x n), tensions,
+    rho A, g. Outputs: the 21 collocation residuals (two stages, one continuity), and the
+    interval's elastic, tendon and gravity energies (Gauss quadrature).
+    """
+    xj, xn = ca.SX.sym("xj", 7), ca.SX.sym("xn", 7)
+    Y, W = ca.SX.sym("Y", 7, 2), ca.SX.sym("W", 6, 2)
+    h, L, K, u0 = ca.SX.sym("h"), ca.SX.sym("L"), ca.SX.sym("K", 6), ca.SX.sym("u0", 3)
+    offsets, tension = ca.SX.sym("r", 3, tendons), ca.SX.sym("tau", tendons)
+    rhoA, g = ca.SX.sym("rhoA"), ca.SX.sym("g", 3)
+    f, cons = [], []
+    elastic, tendon, gravity = 0, 0, 0
+    for i in range(2):
+        y, w = Y[:, i], W[:, i]
+        v, u = w[:3], w[3:] / L
+        f.append(ca.vertcat(ca.mtimes(quat_to_rot(y[3:]), v), L * quat_derivative(y[3:], u)))
+    for i in range(2):
+        cons.append(Y[:, i] - (xj + h * (GAUSS_A[i][0] * f[0] + GAUSS_A[i][1] * f[1])))
+    cons.append(xn - (xj + h * (GAUSS_B[0] * f[0] + GAUSS_B[1] * f[1])))
+    for i in range(2):
+        y, w = Y[:, i], W[:, i]
+        v, u = w[:3], w[3:] / L
+        dv, du = v - ca.DM(E3), u - u0
+        weight = GAUSS_B[i] * h * L
+        elastic += weight * 0.5 * (ca.dot(K[:3] * dv, dv) + ca.dot(K[3:] * du, du))
+        for t in range(tendons):
+            tendon += weight * tension[t] * ca.norm_2(v + ca.cross(u, offsets[:, t]))
+        gravity -= weight * rhoA * ca.dot(g, L * y[:3])
+    return ca.Function("interval", [xj, xn, Y, W, h, L, K, u0, offsets, tension, rhoA, g],
+                       [ca.vertcat(*cons), elastic, tendon, gravity])
 
 
 def _conj(q):
