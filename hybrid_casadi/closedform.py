@@ -645,20 +645,30 @@ def forward_result(problem, *, tensions=None, base_rotation=None, field_directio
             e_ext = -float(np.sum(mu * dipole_field(balls - np.asarray(magnet.position),
                                                      magnet.moment_vector)))
         i, j = np.triu_indices(len(balls), 1)
-        e_int = -float(np.sum(mu[i] * dipole_field(balls[i] - balls[j], mu[j])))
-        energy.update(magnetic=e_ext + e_int, magnetic_external=e_ext, magnetic_internal=e_int)
+        gap = np.linalg.norm(balls[i] - balls[j], axis=-1)
+        if np.any(gap < chain.ball_diameter * (1 - 1e-9)):
+            # the straight chain along the field runs back through the column: balls overlap,
+            # the dipole energy is undefined there (the closed form ignores contact)
+            e_int = None
+            out.setdefault("warnings", []).append(
+                "the straight chain overlaps other balls (field pointing back into the tube): "
+                "inter-ball energy undefined, reported as null")
+        else:
+            e_int = -float(np.sum(mu[i] * dipole_field(balls[i] - balls[j], mu[j])))
+        energy.update(magnetic=None if e_int is None else e_ext + e_int, magnetic_external=e_ext,
+                      magnetic_internal=e_int)
         energy["gravitational"] -= chain.ball_mass * float(np.sum(balls @ g))
         out["chain_length"] = lc
         out["field_direction"] = _floats(bhat)
     else:
         out["tip"], out["tip_direction"] = _floats(tip_p), _floats(tangent)
-    out["energy"] = {key: float(val) for key, val in energy.items()}
+    out["energy"] = {key: None if val is None else float(val) for key, val in energy.items()}
     out["stable"] = None
     out["active_contacts"] = []
     out["inputs"] = {"tendon_tensions": [float(t.tension) for t in problem.tube.tendons]
                      if tensions is None else [float(x) for x in tensions],
                      "base_rotation": float(phi), "bending_angle": float(k)}
-    out["warnings"] = _warnings(problem)
+    out["warnings"] = _warnings(problem) + out.get("warnings", [])
     out["solver"] = {"iterations": 0, "seconds": time.perf_counter() - t0,
                      "max_violation": 0.0, "status": "closed form"}
     return out
