@@ -100,14 +100,15 @@ class IKModel:
         g_eq.append(ca.dot(mdir, mdir) - 1)
         goal = par.add("ik_goal", 3)
         goal_dir = par.add("ik_goal_direction", 3)
-        weights = par.add("ik_weights", 4)  # direction weight, regularisation weight, tau_max, d_max
+        weights = par.add("ik_weights", 6)  # direction weight, regularisation, tau_max, d_max, scales
         region = par.add("ik_region", 12)  # dmin, dmax, plane point(3), normal(3), sphere c(3), r
         P = mech.positions
         tip = P[-1]
         link = P[-1] - P[-2] if len(P) > 1 else tip - tube.node_position(hs.tube.intervals)
         tip_dir = link / ca.norm_2(link)
-        f = ca.sumsqr(tip - goal) / POSITION_TOL**2
-        f += weights[0] * (1 - ca.dot(tip_dir, goal_dir)) / (1 - math.cos(DIRECTION_TOL))
+        # weights[4], weights[5]: position (m) and direction (rad) scales of the objective
+        f = ca.sumsqr(tip - goal) / weights[4] ** 2
+        f += weights[0] * (1 - ca.dot(tip_dir, goal_dir)) / (1 - ca.cos(weights[5]))
         if st.regularization == "far" and st.place_magnet:
             f -= weights[1] * ca.sumsqr(mpos - goal) / weights[3] ** 2
         else:
@@ -151,7 +152,8 @@ class IKModel:
         values["ik_length_scale"] = problem.tube.length
         values["ik_goal"] = goal
         values["ik_goal_direction"] = goal_dir
-        values["ik_weights"] = [ik.direction_weight, 1e-4, ik.max_tension, ik.magnet_max_distance]
+        values["ik_weights"] = [ik.direction_weight, 1e-4, ik.max_tension, ik.magnet_max_distance,
+                                POSITION_TOL, DIRECTION_TOL]
         normal = np.asarray(ik.keepout_normal if ik.keepout_normal is not None else (0, 0, 1.0))
         centre = ik.keepout_sphere_center if ik.keepout_sphere_center is not None else (0, 0, 0)
         values["ik_region"] = [ik.magnet_min_distance, ik.magnet_max_distance,
@@ -232,14 +234,11 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
     ikm = get_ik_model(st, problem)
     p = ikm.parameters(problem, nodes_s, goal, goal_dir)
     lbx, ubx = ikm.bounds(problem, goal)
+    rep = None
     if warm and ikm.last is not None:
-        x0, lam_g0, lam_x0 = ikm.last.x, ikm.last.lam_g, ikm.last.lam_x
-    else:
-        x0, lam_g0, lam_x0 = _initial_point(ikm, problem, goal, goal_dir, model), None, None
-    rep = ikm.nlp.solve(x0, p, lbx, ubx, lam_g0=lam_g0, lam_x0=lam_x0)
-    if not rep.success and lam_g0 is not None:  # a failed warm start: try from the closed form
-        x0 = _initial_point(ikm, problem, goal, goal_dir, model)
-        rep = ikm.nlp.solve(x0, p, lbx, ubx)
+        rep = ikm.nlp.solve(ikm.last.x, p, lbx, ubx, lam_g0=ikm.last.lam_g, lam_x0=ikm.last.lam_x)
+    if rep is None or not rep.success:  # cold, or a failed warm start: from the closed form
+        rep = _continuation(ikm, p, lbx, ubx, _initial_point(ikm, problem, goal, goal_dir, model))
     sol = ikm.var.unpack(rep.x)
     inputs = {"tensions": sol["ik_tension"], "phi": float(sol["ik_phi"][0]),
               "magnet_direction": sol["ik_magnet_direction"] / np.linalg.norm(sol["ik_magnet_direction"]),
@@ -249,6 +248,25 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
     inputs["field_direction"] /= np.linalg.norm(inputs["field_direction"])
     ikm.last = rep
     return ikm, rep, inputs, p, nodes_s, sol
+
+
+CONTINUATION = ((5e-3, math.radians(10.0)), (POSITION_TOL, DIRECTION_TOL))
+"""Objective scales (m, rad) of the cold IK solve: a soft goal first, then the real one."""
+
+
+def _continuation(ikm: IKModel, p, lbx, ubx, x0):
+    """Cold IK: first with soft objective scales (the closed-form start can be centimetres
+    off, and a stiff penalty then drives IPOPT into poor steps), then warm at the real ones."""
+    i = ikm.par.slice("ik_weights").start
+    rep = None
+    for pos_scale, dir_scale in CONTINUATION:
+        pk = np.array(p, dtype=float)
+        pk[i + 4], pk[i + 5] = pos_scale, dir_scale
+        if rep is None:
+            rep = ikm.nlp.solve(x0, pk, lbx, ubx)
+        else:
+            rep = ikm.nlp.solve(rep.x, pk, lbx, ubx, lam_g0=rep.lam_g, lam_x0=rep.lam_x)
+    return rep
 
 
 def _initial_point(ikm: IKModel, problem, goal, goal_dir, model) -> np.ndarray:
@@ -293,7 +311,10 @@ def ik_result(problem: Problem, goal, direction, model: str = "sequential",
     pos_err = float(np.linalg.norm(tip - goal))
     dir_err = float(np.arccos(np.clip(tdir @ v, -1.0, 1.0)))
     reasons = []
-    if not rep.success:
+    # a search direction too small at a feasible point is IPOPT's way of saying it cannot
+    # improve further; the round trip below decides whether that point is a solution
+    converged = rep.success or (rep.status == "Search_Direction_Becomes_Too_Small" and rep.max_violation < 1e-9)
+    if not converged:
         reasons.append(f"IPOPT: {rep.status} (max constraint violation {rep.max_violation:.2e})")
     if fwd["status"] != "solved":
         reasons.append(f"forward re-solve failed: {fwd.get('reason')}")
@@ -308,7 +329,7 @@ def ik_result(problem: Problem, goal, direction, model: str = "sequential",
                 for i, t in enumerate(inputs["tensions"])
                 if t < 1e-6 or t > problem.ik.max_tension - 1e-6]
     if reasons:
-        unreachable = rep.success and fwd["status"] == "solved" and fwd["stable"]
+        unreachable = converged and fwd["status"] == "solved" and fwd["stable"]
         status = "unreachable" if unreachable else "failed"
         cfr = cf.ik_result(problem, goal, v)
         if cfr["status"] != "solved":
