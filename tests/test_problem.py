@@ -88,7 +88,7 @@ def test_paper_values_and_defaults(paper):
     assert paper.source == str(PAPER)
     assert paper.tube.length == 0.1016
     assert paper.environment.gravity == (-9.81, 0.0, 0.0)
-    assert paper.solver.nodes == 40
+    assert paper.solver.nodes == 20
     assert paper.ik.magnet_max_distance == 0.30
     assert paper.loads == ()
     assert paper.has_chain and paper.chain.polarity == "distal"

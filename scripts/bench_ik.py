@@ -1,0 +1,127 @@
+"""Benchmark of the mechanics IK (hybrid_casadi/inverse.py) on problems/paper.toml.
+
+Per model (sequential, coupled):
+* build: the first IK call of the structure (NLP construction + first solve), reported apart;
+* cold: 20 seeded random reachable goals (random inputs -> stable forward solve -> goal),
+  each from the closed-form guess: `solve_ik` time (the NLP only) and `ik_result` time (with
+  the forward round trip), success rate (status solved);
+* warm: a path of 30 nearby goals (forward solves of slowly varying inputs), solved in order
+  with warm=True: `solve_ik(..., warm=True)` and `ik_result(..., warm=True)` timed separately.
+
+    python scripts/bench_ik.py [--models sequential,coupled] [--goals 20] [--path 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_casadi.inverse import ik_result, solve_ik, with_inputs
+from hybrid_casadi.problem import load_problem
+from hybrid_casadi.statics import forward_result
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def random_goals(problem, model, count, seed):
+    rng = np.random.default_rng(seed)
+    goals = []
+    while len(goals) < count:
+        t = rng.uniform(0.0, 12.0)
+        phi = rng.uniform(-math.pi, math.pi)
+        m = rng.normal(size=3)
+        f = forward_result(with_inputs(problem, [t], phi, m / np.linalg.norm(m)), model)
+        if f["status"] == "solved" and f["stable"]:
+            goals.append((np.asarray(f["tip"]), np.asarray(f["tip_direction"])))
+    return goals
+
+
+def path_goals(problem, model, count):
+    """Slowly varying inputs: tension 3 -> 9 N, phi 0 -> 0.8 rad, the magnet direction
+    turning 60 deg about x from +y; consecutive goals are about 1 mm apart."""
+    goals = []
+    for s in np.linspace(0.0, 1.0, count):
+        a = math.radians(60.0) * s
+        m = (0.0, math.cos(a), math.sin(a))
+        f = forward_result(with_inputs(problem, [3.0 + 6.0 * s], 0.8 * s, m), model)
+        if f["status"] == "solved" and f["stable"]:
+            goals.append((np.asarray(f["tip"]), np.asarray(f["tip_direction"])))
+    return goals
+
+
+def _timed(fn, *a, **k):
+    t0 = time.perf_counter()
+    out = fn(*a, **k)
+    return out, time.perf_counter() - t0
+
+
+def bench(problem, model, n_goals, n_path, seed):
+    print(f"\n=== {model} ===")
+    goals = random_goals(problem, model, n_goals + 1, seed)
+    (r, t_build) = _timed(ik_result, problem, *goals[0], model=model)
+    print(f"build + first ik_result: {t_build:.2f} s (status {r['status']})")
+
+    t_nlp, t_full, ok, iters = [], [], 0, []
+    for g, v in goals[1:]:
+        (_, rep, *_), t = _timed(solve_ik, problem, g, v, model, warm=False)
+        t_nlp.append(t)
+        iters.append(rep.iterations if hasattr(rep, "iterations") else rep.as_dict()["iterations"])
+        r, t = _timed(ik_result, problem, g, v, model=model, warm=False)
+        t_full.append(t)
+        ok += r["status"] == "solved"
+    print(f"cold ({len(t_full)} random reachable goals, closed-form guess):")
+    print(f"  solve_ik  median {statistics.median(t_nlp):.3f} s, mean {statistics.mean(t_nlp):.3f} s,"
+          f" max {max(t_nlp):.2f} s -> {len(t_nlp) / sum(t_nlp):.1f} solves/s;"
+          f" iterations median {statistics.median(iters):.0f}")
+    print(f"  ik_result median {statistics.median(t_full):.3f} s, mean {statistics.mean(t_full):.3f} s,"
+          f" max {max(t_full):.2f} s -> {len(t_full) / sum(t_full):.1f} solves/s")
+    print(f"  success {ok}/{len(t_full)} solved")
+
+    path = path_goals(problem, model, n_path)
+    step = [1e3 * np.linalg.norm(a[0] - b[0]) for a, b in zip(path[:-1], path[1:], strict=True)]
+    print(f"warm path ({len(path)} goals, step {statistics.mean(step):.2f} mm mean):")
+    ik_result(problem, *path[0], model=model)  # the path start, from the closed form
+    t_nlp, iters, ok_nlp = [], [], 0
+    for g, v in path[1:]:
+        (_, rep, *_), t = _timed(solve_ik, problem, g, v, model, warm=True)
+        t_nlp.append(t)
+        iters.append(rep.as_dict()["iterations"])
+        ok_nlp += bool(rep.success)
+    ik_result(problem, *path[0], model=model)
+    t_full, ok = [], 0
+    for g, v in path[1:]:
+        r, t = _timed(ik_result, problem, g, v, model=model, warm=True)
+        t_full.append(t)
+        ok += r["status"] == "solved"
+    print(f"  solve_ik(warm)  median {1e3 * statistics.median(t_nlp):.1f} ms, mean "
+          f"{1e3 * statistics.mean(t_nlp):.1f} ms -> {len(t_nlp) / sum(t_nlp):.1f} solves/s;"
+          f" IPOPT success {ok_nlp}/{len(t_nlp)}, iterations median {statistics.median(iters):.0f}")
+    print(f"  ik_result(warm) median {1e3 * statistics.median(t_full):.1f} ms, mean "
+          f"{1e3 * statistics.mean(t_full):.1f} ms -> {len(t_full) / sum(t_full):.1f} solves/s;"
+          f" solved {ok}/{len(t_full)}")
+    rate = len(t_nlp) / sum(t_nlp)
+    print(f"  goal >= 20 warm solves/s: {'met' if rate >= 20 else 'NOT met'} ({rate:.1f})")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--problem", default=str(ROOT / "problems" / "paper.toml"))
+    ap.add_argument("--models", default="sequential,coupled")
+    ap.add_argument("--goals", type=int, default=20)
+    ap.add_argument("--path", type=int, default=30)
+    ap.add_argument("--seed", type=int, default=7)
+    args = ap.parse_args(argv)
+    problem = load_problem(args.problem)
+    problem = replace(problem, solver=replace(problem.solver, nodes=20))
+    for model in [m.strip() for m in args.models.split(",") if m.strip()]:
+        bench(problem, model, args.goals, args.path, args.seed)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,189 @@
+"""Inverse kinematics on the mechanics model (hybrid_casadi/inverse.py, INTERFACE.md `ik`).
+
+Goals are made reachable by construction: random inputs (tendon tension, base rotation,
+magnet direction, and for magnet placement the magnet's position) are solved forward, and
+the forward tip and last-link direction become the IK goal. The IK must then reproduce
+that goal (checked on its own forward re-solve, `position_error` / `direction_error`)
+with a stable equilibrium. Goals outside the workspace must never come back "solved".
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_casadi.inverse import ik_result, with_inputs
+from hybrid_casadi.problem import load_problem
+from hybrid_casadi.statics import forward_result
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "problems" / "paper.toml"
+
+POS_TOL = 1e-4  # m
+DIR_TOL = math.radians(0.5)
+SEED = 20240611
+
+
+@pytest.fixture(scope="module")
+def problem():
+    p = load_problem(PAPER)
+    return replace(p, solver=replace(p.solver, nodes=20))
+
+
+def reachable_goals(problem, model, count, seed=SEED, place_magnet=False):
+    """`count` (inputs, goal, direction) from stable forward solves of seeded random inputs:
+    tension U[0, 12] N, phi U[-pi, pi], magnet direction uniform on the sphere and, with
+    `place_magnet`, the magnet 0.12 to 0.20 m from the tube's straight tip, ahead of it."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(4 * count):
+        t = float(rng.uniform(0.0, 12.0))
+        phi = float(rng.uniform(-math.pi, math.pi))
+        m = rng.normal(size=3)
+        m /= np.linalg.norm(m)
+        pos = None
+        if place_magnet:
+            u = rng.normal(size=3)
+            u[2] = abs(u[2]) + 1.0  # in front of the tube (+z)
+            u /= np.linalg.norm(u)
+            pos = np.array([0.0, 0.0, problem.tube.length]) + rng.uniform(0.12, 0.20) * u
+        q = with_inputs(problem, [t], phi, m, pos)
+        f = forward_result(q, model)
+        if f["status"] != "solved" or not f["stable"]:
+            continue
+        out.append(({"tension": t, "phi": phi, "magnet_direction": m.tolist(),
+                     "magnet_position": None if pos is None else pos.tolist()},
+                    np.asarray(f["tip"]), np.asarray(f["tip_direction"])))
+        if len(out) == count:
+            return out
+    raise AssertionError(f"only {len(out)} stable forward solves out of {4 * count} draws")
+
+
+def _check_round_trips(problem, model, goals, place_magnet=False, warm=False, region=None):
+    """Run the IK along the goal set; collect every failure into one message."""
+    bad = []
+    for k, (inputs, goal, v) in enumerate(goals):
+        r = ik_result(problem, goal, v, model=model, place_magnet=place_magnet, warm=warm)
+        problems = []
+        if r["status"] != "solved":
+            problems.append(f"status {r['status']} ({r['reason']})")
+        if not r["position_error"] < POS_TOL:
+            problems.append(f"position error {1e3 * r['position_error']:.4f} mm")
+        if not r["direction_error"] < DIR_TOL:
+            problems.append(f"direction error {math.degrees(r['direction_error']):.3f} deg")
+        if r["stable"] is not True:
+            problems.append(f"stable {r['stable']}")
+        # the reported errors are those of the reported forward object
+        assert np.linalg.norm(np.asarray(r["forward"]["tip"]) - goal) == pytest.approx(
+            r["position_error"], abs=1e-12)
+        assert 0 <= r["tendon_tensions"][0] <= problem.ik.max_tension + 1e-9
+        assert np.linalg.norm(r["magnet"]["direction"]) == pytest.approx(1.0, abs=1e-9)
+        if region is not None:
+            problems += region(r, goal)
+        if problems:
+            bad.append(f"goal {k} {np.round(goal, 5).tolist()} dir {np.round(v, 4).tolist()} "
+                       f"from inputs {inputs}: " + "; ".join(problems))
+    assert not bad, f"{len(bad)}/{len(goals)} reachable goals not reproduced:\n" + "\n".join(bad)
+
+
+# ---------------------------------------------------------------------- round trips
+def test_round_trip_sequential(problem):
+    _check_round_trips(problem, "sequential", reachable_goals(problem, "sequential", 20))
+
+
+def test_round_trip_coupled(problem):
+    _check_round_trips(problem, "coupled", reachable_goals(problem, "coupled", 8))
+
+
+@pytest.mark.slow
+def test_round_trip_coupled_full(problem):
+    _check_round_trips(problem, "coupled", reachable_goals(problem, "coupled", 20, seed=SEED + 1))
+
+
+def _placement_problem(problem):
+    """The paper problem with a keep-out half-space: the magnet stays beyond z = 0.12 m."""
+    ik = replace(problem.ik, keepout_normal=(0.0, 0.0, 1.0), keepout_point=(0.0, 0.0, 0.12),
+                 magnet_min_distance=0.05, magnet_max_distance=0.30)
+    return replace(problem, ik=ik)
+
+
+def _in_region(ik):
+    def check(r, goal):
+        p_m = np.asarray(r["magnet"]["position"])
+        d = np.linalg.norm(p_m - goal)
+        out = []
+        if not ik.magnet_min_distance - 1e-6 <= d <= ik.magnet_max_distance + 1e-6:
+            out.append(f"magnet {d:.4f} m from the goal, outside "
+                       f"[{ik.magnet_min_distance}, {ik.magnet_max_distance}]")
+        side = float((p_m - np.asarray(ik.keepout_point)) @ np.asarray(ik.keepout_normal))
+        if side < -1e-6:
+            out.append(f"magnet in the keep-out half-space ({side:.4f} m)")
+        return out
+    return check
+
+
+def test_round_trip_place_magnet(problem):
+    pp = _placement_problem(problem)
+    goals = reachable_goals(pp, "sequential", 3, seed=SEED + 2, place_magnet=True)
+    _check_round_trips(pp, "sequential", goals, place_magnet=True, region=_in_region(pp.ik))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["sequential", "coupled"])
+def test_round_trip_place_magnet_more(problem, model):
+    pp = _placement_problem(problem)
+    goals = reachable_goals(pp, model, 12, seed=SEED + 3, place_magnet=True)
+    _check_round_trips(pp, model, goals, place_magnet=True, region=_in_region(pp.ik))
+
+
+# ---------------------------------------------------------------------- unreachable
+@pytest.mark.parametrize("goal, direction", [
+    ((0.5, 0.0, 0.1), (1.0, 0.0, 0.0)),      # 0.5 m off the axis
+    pytest.param((0.0, 0.0, -0.05), (0.0, 0.0, -1.0), marks=pytest.mark.slow),  # behind the base
+])
+def test_unreachable_goal_not_solved(problem, goal, direction):
+    r = ik_result(problem, goal, direction, model="sequential")
+    assert r["status"] in ("unreachable", "failed")
+    assert r["reason"]
+    assert r["position_error"] > 0.01
+    assert "closest" in r
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "hybrid_casadi", "ik", str(PAPER), *args],
+                          capture_output=True, text=True, cwd=ROOT, timeout=300)
+
+
+def test_cli_unreachable_exit_3():
+    proc = _cli("--goal", "0.5", "0", "0.1", "--direction", "1", "0", "0", "--json")
+    assert proc.returncode == 3, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["status"] == "unreachable"
+    assert out["reason"]
+    assert out["model"] == "sequential"
+
+
+def test_cli_closed_form_unreachable_exit_3():
+    proc = _cli("--goal", "0.5", "0", "0.1", "--direction", "1", "0", "0",
+                "--model", "closed-form", "--json")
+    assert proc.returncode == 3, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["status"] == "unreachable"
+    assert out["reason"]
+
+
+@pytest.mark.parametrize("model", ["sequential", "closed-form"])
+def test_cli_zero_direction_exit_2(model):
+    proc = _cli("--goal", "0.02", "0", "0.1", "--direction", "0", "0", "0", "--model", model,
+                "--json")
+    assert proc.returncode == 2
+    assert proc.stdout == ""
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:"), proc.stderr
