@@ -130,6 +130,7 @@ class IKModel:
         self.var, self.par = var, par
         self.nlp = CompiledNLP(var.vector, par.vector, f, g, lbg, ubg, ipopt_options(tol, max_iter))
         self.field_at_tip = ca.Function("field_tip", [var.vector, par.vector], [mech.field_at_tip])
+        self.tip_function = ca.Function("tip", [var.vector, par.vector], [tip, tip_dir])
         self.last = None
         self.build_seconds = time.perf_counter() - t0
 
@@ -198,13 +199,13 @@ def magnet_direction_for_field(magnet_position, point, field_direction) -> np.nd
     return m / np.linalg.norm(m)
 
 
-def closed_form_guess(problem: Problem, goal, goal_dir) -> dict:
+def closed_form_guess(problem: Problem, goal, goal_dir, prefer: str = "tension") -> dict:
     """Inputs from the closed-form IK (or its closest pose when it has no exact solution)."""
     rb = cf._robot(problem)
     sol = cf.inverse_kinematics(goal, goal_dir, theta_t=rb.theta_t, length=rb.length,
                                 offset=rb.offset, bending_stiffness=rb.ei,
                                 max_tension=rb.max_tension, n=rb.n, ball_diameter=rb.d,
-                                base=rb.base, paper_checks=False)
+                                base=rb.base, paper_checks=False, prefer=prefer)
     nt = len(problem.tube.tendons)
     if bool(sol.feasible):
         tensions = [float(sol.tension)] + [0.0] * (nt - 1)
@@ -217,8 +218,12 @@ def closed_form_guess(problem: Problem, goal, goal_dir) -> dict:
 
 # ---------------------------------------------------------------------- solve
 def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
-             place_magnet: bool = False, warm: bool = False):
-    """Solve the IK NLP; returns (ik model, report, inputs dict, parameters, nodes)."""
+             place_magnet: bool = False, warm: bool = False, start: int = 0, initial: dict | None = None):
+    """Solve the IK NLP; returns (ik model, report, inputs dict, parameters, nodes, solution).
+
+    `warm` starts from the last solution of the same structure; otherwise, or when that
+    fails, the cold start `start` (see `START_VARIANTS`) is used, or `initial` (named
+    variable blocks, e.g. another IK model's solution) when given."""
     if not problem.has_chain or problem.magnet is None:
         raise ProblemError(f"{problem.source}: chain: inverse kinematics on the mechanics model "
                            "needs a ball chain and a magnet")
@@ -238,7 +243,13 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
     if warm and ikm.last is not None:
         rep = ikm.nlp.solve(ikm.last.x, p, lbx, ubx, lam_g0=ikm.last.lam_g, lam_x0=ikm.last.lam_x)
     if rep is None or not rep.success:  # cold, or a failed warm start: from the closed form
-        rep = _continuation(ikm, p, lbx, ubx, _initial_point(ikm, problem, goal, goal_dir, model))
+        if initial is not None:
+            values = dict(initial)
+            values.setdefault("ik_magnet_position", np.asarray(problem.magnet.position) / problem.tube.length)
+            x0 = ikm.var.pack({k: v for k, v in values.items() if k in ikm.var.blocks})
+        else:
+            x0 = _initial_point(ikm, problem, goal, goal_dir, model, start)
+        rep = _continuation(ikm, p, lbx, ubx, x0)
     sol = ikm.var.unpack(rep.x)
     inputs = {"tensions": sol["ik_tension"], "phi": float(sol["ik_phi"][0]),
               "magnet_direction": sol["ik_magnet_direction"] / np.linalg.norm(sol["ik_magnet_direction"]),
@@ -269,11 +280,26 @@ def _continuation(ikm: IKModel, p, lbx, ubx, x0):
     return rep
 
 
-def _initial_point(ikm: IKModel, problem, goal, goal_dir, model) -> np.ndarray:
-    guess = closed_form_guess(problem, goal, goal_dir)
-    tube_tip = cf.forward_result(problem, tensions=guess["tensions"], base_rotation=guess["phi"])["tube_tip"]
-    mdir = magnet_direction_for_field(problem.magnet.position, tube_tip, guess["field_direction"])
+START_VARIANTS = (
+    "closed-form IK (least tension), field at the tube tip along the goal direction",
+    "closed-form IK (longest chain), field along the goal direction",
+    "closed-form IK (least tension), field along the line from the tube tip to the goal",
+    "closed-form IK (least tension), the opposite magnet direction",
+)
+"""Cold starts tried in turn by `ik_result` until one reproduces the goal."""
+
+
+def _initial_point(ikm: IKModel, problem, goal, goal_dir, model, variant: int = 0) -> np.ndarray:
+    guess = closed_form_guess(problem, goal, goal_dir, "extension" if variant == 1 else "tension")
+    tube_tip = np.asarray(cf.forward_result(problem, tensions=guess["tensions"],
+                                            base_rotation=guess["phi"])["tube_tip"])
+    field = guess["field_direction"]
+    if variant == 2 and np.linalg.norm(np.asarray(goal) - tube_tip) > 1e-6:
+        field = (np.asarray(goal) - tube_tip) / np.linalg.norm(np.asarray(goal) - tube_tip)
+    mdir = magnet_direction_for_field(problem.magnet.position, tube_tip, field)
     if problem.chain.polarity == "proximal":
+        mdir = -mdir
+    if variant == 3:
         mdir = -mdir
     start = with_inputs(problem, guess["tensions"], guess["phi"], mdir)
     fm, rep, p, _ = solve_forward(start, model)
@@ -293,8 +319,12 @@ def _initial_point(ikm: IKModel, problem, goal, goal_dir, model) -> np.ndarray:
 
 
 def ik_result(problem: Problem, goal, direction, model: str = "sequential",
-              place_magnet: bool = False, warm: bool = False) -> dict:
-    """The INTERFACE.md `ik` object: solve, then re-solve forward from the found inputs."""
+              place_magnet: bool = False, warm: bool = False, max_starts: int | None = None) -> dict:
+    """The INTERFACE.md `ik` object: solve, then re-solve forward from the found inputs.
+
+    The cold starts of `START_VARIANTS` are tried in turn (after the warm start, with
+    `warm`) until one reproduces the goal; otherwise the attempt closest to the goal is
+    reported as unreachable (or failed), with the reasons."""
     t0 = time.perf_counter()
     goal = np.asarray(goal, float)
     v = np.asarray(direction, float)
@@ -302,49 +332,68 @@ def ik_result(problem: Problem, goal, direction, model: str = "sequential",
         raise ProblemError("ik: --goal and --direction need three finite numbers each, "
                            "the direction non-zero")
     v = v / np.linalg.norm(v)
-    ikm, rep, inputs, p, nodes_s, sol = solve_ik(problem, goal, v, model, place_magnet, warm)
+    n_starts = len(START_VARIANTS) if max_starts is None else max(1, max_starts)
+    plans = ([(True, 0)] if warm else []) + [(False, k) for k in range(n_starts)]
+    best, tried = None, 0
+    for use_warm, start in plans:
+        tried += 1
+        out = _attempt(problem, goal, v, model, place_magnet, use_warm, start)
+        out["start"] = "warm" if use_warm else START_VARIANTS[start]
+        if best is None or out["status"] == "solved" or _score(out) < _score(best):
+            best = out
+        if out["status"] == "solved":
+            break
+    best["solver"]["seconds"] = time.perf_counter() - t0
+    best["attempts"] = tried
+    if best["status"] != "solved":
+        best["reason"] = _unreachable_reason(problem, goal, v, best)
+    return best
+
+
+def _score(out: dict) -> float:
+    """How far an attempt is from the goal (mm + deg), valid attempts first."""
+    valid = out["forward"]["status"] == "solved" and bool(out["forward"]["stable"])
+    return (0.0 if valid else 1e6) + 1e3 * out["position_error"] + math.degrees(out["direction_error"])
+
+
+def _attempt(problem, goal, v, model, place_magnet, warm, start) -> dict:
+    initial = None
+    if place_magnet and not warm:
+        # the magnet stays put first (a well-posed start), then it is released
+        *_, fixed_sol = solve_ik(problem, goal, v, model, False, False, start)
+        initial = fixed_sol
+    ikm, rep, inputs, p, nodes_s, sol = solve_ik(problem, goal, v, model, place_magnet, warm, start, initial)
     found = with_inputs(problem, inputs["tensions"], inputs["phi"], inputs["magnet_direction"],
                         inputs["magnet_position"] if place_magnet else None)
     fwd = _round_trip(found, model, ikm, sol)
-    tip = np.asarray(fwd["tip"])
-    tdir = np.asarray(fwd["tip_direction"])
+    if fwd["status"] == "solved":
+        tip, tdir = np.asarray(fwd["tip"]), np.asarray(fwd["tip_direction"])
+    else:  # no equilibrium from there: report where the IK itself put the tip
+        tip, tdir = (np.asarray(a).ravel() for a in ikm.tip_function(rep.x, p))
     pos_err = float(np.linalg.norm(tip - goal))
     dir_err = float(np.arccos(np.clip(tdir @ v, -1.0, 1.0)))
-    reasons = []
+    problems = []
     # a search direction too small at a feasible point is IPOPT's way of saying it cannot
-    # improve further; the round trip below decides whether that point is a solution
+    # improve further; the round trip decides whether that point is a solution
     converged = rep.success or (rep.status == "Search_Direction_Becomes_Too_Small" and rep.max_violation < 1e-9)
     if not converged:
-        reasons.append(f"IPOPT: {rep.status} (max constraint violation {rep.max_violation:.2e})")
+        problems.append(f"IPOPT: {rep.status} (max constraint violation {rep.max_violation:.2e})")
     if fwd["status"] != "solved":
-        reasons.append(f"forward re-solve failed: {fwd.get('reason')}")
+        problems.append(f"forward re-solve failed: {fwd.get('reason')}")
     elif not fwd["stable"]:
-        reasons.append("the equilibrium found is not a stable minimum")
+        problems.append("the equilibrium found is not a stable minimum")
     if pos_err > POSITION_TOL:
-        reasons.append(f"position residual {1e3 * pos_err:.3f} mm > {1e3 * POSITION_TOL:.1f} mm")
+        problems.append(f"position residual {1e3 * pos_err:.3f} mm > {1e3 * POSITION_TOL:.1f} mm")
     if dir_err > DIRECTION_TOL:
-        reasons.append(f"direction residual {math.degrees(dir_err):.3f} deg > "
-                       f"{math.degrees(DIRECTION_TOL):.1f} deg")
-    at_bound = [f"tendon {i} at {'zero' if t < 1e-6 else 'ik.max_tension'}"
-                for i, t in enumerate(inputs["tensions"])
-                if t < 1e-6 or t > problem.ik.max_tension - 1e-6]
-    if reasons:
-        unreachable = converged and fwd["status"] == "solved" and fwd["stable"]
-        status = "unreachable" if unreachable else "failed"
-        cfr = cf.ik_result(problem, goal, v)
-        if cfr["status"] != "solved":
-            reasons.append(f"closed form: {cfr['reason']}")
-        if at_bound:
-            reasons.append("bounds active: " + ", ".join(at_bound))
-        if place_magnet:
-            reasons.append("magnet region: distance to goal "
-                           f"{np.linalg.norm(inputs['magnet_position'] - goal):.3f} m")
+        problems.append(f"direction residual {math.degrees(dir_err):.3f} deg > {math.degrees(DIRECTION_TOL):.1f} deg")
+    if problems:
+        status = "unreachable" if converged and fwd["status"] == "solved" and fwd["stable"] else "failed"
     else:
         status = "solved"
     out = {
         "model": model,
         "status": status,
-        "reason": "; ".join(reasons) if reasons else None,
+        "reason": "; ".join(problems) if problems else None,
         "goal": goal.tolist(),
         "direction": v.tolist(),
         "tendon_tensions": [float(t) for t in inputs["tensions"]],
@@ -358,15 +407,31 @@ def ik_result(problem: Problem, goal, direction, model: str = "sequential",
         "direction_error": dir_err,
         "stable": fwd.get("stable"),
         "forward": fwd,
-        "solver": rep.as_dict() | {"seconds": time.perf_counter() - t0,
-                                   "ipopt_seconds": rep.seconds,
-                                   "objective": rep.f},
+        "solver": rep.as_dict() | {"ipopt_seconds": rep.seconds, "objective": rep.f},
         "units": {"length": "m", "angle": "rad", "force": "N"},
     }
     if status != "solved":
         out["closest"] = {"tip": tip.tolist(), "tip_direction": tdir.tolist(),
                           "distance": pos_err, "direction_error": dir_err}
     return out
+
+
+def _unreachable_reason(problem, goal, v, out) -> str:
+    """The attempt's problems plus what bounds the goal: closed form, tensions, magnet region."""
+    reasons = [out["reason"]] if out.get("reason") else []
+    cfr = cf.ik_result(problem, goal, v)
+    if cfr["status"] != "solved":
+        reasons.append(f"closed form: {cfr['reason']}")
+    at_bound = [f"tendon {i} at {'zero' if t < 1e-6 else 'ik.max_tension'}"
+                for i, t in enumerate(out["tendon_tensions"]) if t < 1e-6 or t > problem.ik.max_tension - 1e-6]
+    if at_bound:
+        reasons.append("bounds active: " + ", ".join(at_bound))
+    if out["magnet"]["position"] != list(problem.magnet.position):
+        dist = np.linalg.norm(np.asarray(out["magnet"]["position"]) - goal)
+        reasons.append(f"magnet region: distance to goal {dist:.3f} m (allowed {problem.ik.magnet_min_distance}"
+                       f" to {problem.ik.magnet_max_distance} m)")
+    reasons.append(f"best of {out['attempts']} starts")
+    return "; ".join(reasons)
 
 
 def _round_trip(found: Problem, model: str, ikm: IKModel, sol: dict) -> dict:
