@@ -285,10 +285,11 @@ def solve_forward(problem: Problem, model: str = "sequential", starts: int | Non
             return fm, rep, p, nodes_s
     p_tube = tube_fm.parameters(problem, nodes_s)
     # 1. the tube alone (warm from its last solution when asked, else constant strain)
+    tube_rep = None
     if warm and tube_fm.last is not None and tube_fm.last.success:
         tube_rep = tube_fm.nlp.solve(tube_fm.last.x, p_tube, lam_g0=tube_fm.last.lam_g,
                                      lam_x0=tube_fm.last.lam_x)
-    else:
+    if tube_rep is None or not tube_rep.success:
         x0 = tube_fm.var.pack(constant_strain_guess(problem, nodes_s))
         tube_rep = tube_fm.nlp.solve(x0, p_tube)
     tube_fm.last = tube_rep
