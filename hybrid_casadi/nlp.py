@@ -48,7 +48,6 @@ class HybridStructure:
     ball_nodes: tuple[int, ...] = ()
     clearance_nodes: tuple[int, ...] = ()
     field: str = "dipole"
-    near_tip_nodes: tuple[int, ...] = ()
 
     @property
     def inside_balls(self) -> int:
@@ -81,11 +80,9 @@ def structure_for(problem: Problem, model: str) -> tuple[HybridStructure, np.nda
         j for j in range(len(nodes_s))
         if L - reach <= nodes_s[j] <= L - 0.5 * (od + c.ball_diameter)
     ) if c.extended_balls else ()
-    near_tip = tuple(j for j in range(len(nodes_s)) if nodes_s[j] > L - 0.5 * (od + c.ball_diameter)) \
-        if c.extended_balls > 1 else ()
     field = problem.magnet.field if problem.magnet else "dipole"
     return HybridStructure(ts, model, c.total_balls, c.extended_balls, ball_nodes, clearance,
-                           field, near_tip), nodes_s
+                           field), nodes_s
 
 
 def external_field_function(model: str, position, direction, moment, remanence, diameter, length):
@@ -174,21 +171,20 @@ class Mechanics:
         if n_ext:
             self.ineq.append(ca.dot(P[n_in] - tip, tangent) / d)
             self.ineq_labels.append(("tip_face", n_in, st.tube.intervals))
-            # the tube's body as spheres of radius OD/2 at its nodes: extended ball centres stay
-            # (OD + d)/2 away. Nodes within (OD + d)/2 of the tip are skipped for the first
-            # extended ball (it touches the tip's ball) and, for the others, the tip node's
-            # radius is capped at 0.99 sqrt(2) d, so that a right-angle kink at the first joint
-            # stays admissible while a chain folded back onto the column does not.
+            # the tube's body as spheres of radius OD/2: at the nodes up to (OD + d)/2 before
+            # the tip, and one centred OD/2 behind the tip (its front touches the tip face), so
+            # that a ball beyond the tip face is free while one folded back beside the end of
+            # the tube, or through its rim, is not. Extended ball centres stay (OD + d)/2 away.
             clear = 0.5 * (self.od + d)
+            tip_body = tip - 0.5 * self.od * tangent
             for j in range(n_ext):
-                nodes = st.clearance_nodes + (st.near_tip_nodes if j >= 1 else ())
-                for node in nodes:
+                for node in st.clearance_nodes:
                     r = P[n_in + j] - tube.node_position(node)
-                    radius = clear
-                    if node == st.tube.intervals:
-                        radius = ca.fmin(clear, 0.99 * np.sqrt(2.0) * d)
-                    self.ineq.append(ca.dot(r, r) / radius**2 - 1)
+                    self.ineq.append(ca.dot(r, r) / clear**2 - 1)
                     self.ineq_labels.append(("tube", n_in + j, node))
+                r = P[n_in + j] - tip_body
+                self.ineq.append(ca.dot(r, r) / clear**2 - 1)
+                self.ineq_labels.append(("tube_end", n_in + j, st.tube.intervals))
         self.energy_chain_parts = chain_energy(P, self.dipoles, mu, self.m_ball, tube.g, field)
         self.energy_chain = sum(self.energy_chain_parts.values())
         self.field_at_tip = field(tip)

@@ -347,11 +347,12 @@ def solve_forward(problem: Problem, model: str = "sequential", starts: int | Non
 
 
 def _contact_label(label: tuple) -> list:
-    """[i, j] for two balls; [i, "tube_node_k"] or [i, "tube_tip_face"] for a ball and the tube."""
+    """[i, j] for two balls; [i, "tube_node_k"], [i, "tube_end"] or [i, "tube_tip_face"] for a
+    ball and the tube."""
     kind, ball, other = label
     if kind == "balls":
         return [ball, other]
-    return [ball, f"tube_node_{other}" if kind == "tube" else "tube_tip_face"]
+    return [ball, {"tube": f"tube_node_{other}", "tube_end": "tube_end", "tip_face": "tube_tip_face"}[kind]]
 
 
 def _better(a: SolveReport, b: SolveReport) -> bool:

@@ -49,6 +49,7 @@ ANGLES = np.arange(0, 360, 30)
 PLANES = {"front": lambda a: (math.cos(a), math.sin(a), 0.0),
           "side": lambda a: (math.cos(a), 0.0, math.sin(a))}
 POS_TOL_MM, DIR_TOL_DEG = 0.1, 0.5
+STARTS = 1  # cold IK starts per goal (`--starts`); more find more, at a multiple of the time
 
 
 def target_z(length: float, lateral: float = 0.025) -> float:
@@ -106,7 +107,7 @@ def solve_all(problem, models, goal):
                 for method, prob, place in (("fixed magnet", problem, False),
                                             ("placed magnet (exact field)", exact, True)):
                     t0 = time.perf_counter()
-                    r = ik_result(prob, goal, v, model=model, place_magnet=place)
+                    r = ik_result(prob, goal, v, model=model, place_magnet=place, max_starts=STARTS)
                     row = row_from(plane, a, method, model, r, goal, time.perf_counter() - t0)
                     rows.append(row)
                     fwd[(plane, int(a), method, model)] = r["forward"]
@@ -276,7 +277,10 @@ def main(argv=None):
     ap.add_argument("--z", type=float, default=0.095,
                     help="target z (m); default 95 mm, 2.4 mm inside the tube's tip surface")
     ap.add_argument("--plot-only", action="store_true", help="re-plot from results.json")
+    ap.add_argument("--starts", type=int, default=1, help="cold IK starts per goal (see inverse.START_VARIANTS)")
     args = ap.parse_args(argv)
+    global STARTS
+    STARTS = max(1, args.starts)
     models = [m.strip() for m in args.models.split(",") if m.strip()]
     problem = load_problem(args.problem)
     problem = replace(problem, solver=replace(problem.solver, nodes=20))
