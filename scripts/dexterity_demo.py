@@ -244,29 +244,24 @@ def summarize(rows, models, goal):
 PARAGRAPH = """\
 ## What the mechanics reaches, and why not the rest
 
-With a fixed 101.6 mm tube and 4 extended balls, even the closed form does not give the
-paper's continuous front-view circle at this target: the tube tip must sit at p_g - s* v with
-0 < s* <= 12.7 mm on the tube's tip surface (a circle of radius ~29 mm at z = 95 mm), which
-only works for directions pointing back towards the axis (front 120-240 deg, side 180-330
-deg). (On the surface itself, z = 97.38 mm, the closed form returns s* = 0 for every
-direction it "solves", a degenerate answer.) The mechanics does less than the closed form.
-With the magnet fixed 150 mm away (field 5-7 mT against ~110 mT between the touching balls)
-the chain barely turns away from the tube tangent: no direction is met; the best misses are
-0.2-0.9 mm / 0.5-22 deg (side 270/300), most are 2.5-12 mm and 9-30 deg off, and the poses
-pointing back at the axis (front 120-240) are unstable equilibria. Placing the magnet (exact
-cylinder field) meets front 180 and side 180/300 exactly and comes close at front
-120/240 (0.24 mm, 0.9 deg) and side 330 (0.19 mm). For 0-90 and 270-330 deg in the front view
-and 0-150 deg in the side view the magnet sits on the keep-out boundary (its centre 65-70 mm
-from the target, z >= 160 mm so it stays clear of the robot) and the field it can make there is
-still too weak to bend a 4-ball column 20-40 deg away from the tube tangent. Side 240/270 (the
-chain pointing down and back, the "chain-down" branch) are met geometrically, but only at
-saddle points of the energy, so the chain would snap to the other branch. That is the
-paper's chain-up/chain-down switch seen in the mechanics: the directions between the two stable
-families are not reachable with a stable chain. So the mechanics with one external magnet,
-this tube length and 4 balls reaches a few directions around "pointing back at the axis"
-(front ~120-240 within 1 mm, side 180 and 300-330), not a full circle. A full circle would need
-chain length as an input (extended_balls is fixed in the IK), insertion of the tube
-(base position), or a magnet allowed closer than the keep-out lets it come.
+(The counts and angles above are computed by this run; this paragraph explains them.)
+With a fixed-length tube and n extended balls, even the closed form cannot give the paper's
+continuous front-view circle here: the tube tip must sit at p_g - s* v with 0 < s* <= n d on
+the tube's tip surface, which only works for directions pointing back towards the axis. (On
+the surface itself the closed form returns s* = 0 for every direction it "solves", a degenerate
+answer, not counted.) The mechanics does less than the closed form. With the magnet at its
+problem-file position (field 5-7 mT at the chain against ~110 mT between touching balls) the
+chain barely turns away from the tube tangent, so essentially no direction is met: the chain
+does not align with the field as the closed form assumes. Placing the magnet (exact cylinder
+field, it comes within 65-70 mm of the target) meets a few directions around "pointing back at
+the axis" and comes within 2 mm of several more; for the others the magnet ends on the boundary
+of its allowed region and the field it makes there is too weak to bend the column 20-40 deg
+away from the tube tangent. Directions with the chain pointing down and back are met only at
+saddle points of the energy (reported unstable, hence not solved): the chain would snap to the
+other branch. That is the paper's chain-up/chain-down switch seen in the mechanics: the
+directions between the two stable families cannot be held by a stable chain. A full circle
+would need the chain length (extended_balls) or the tube insertion (base position) as IK inputs,
+or a magnet allowed closer than the keep-out region lets it come.
 """
 
 
