@@ -1,6 +1,6 @@
 """Warm-start timing of the hybrid forward statics (sequential and coupled, one NLP each)
 against a fixed-point alternative (tests/test_hybrid.py: shooting tube + chain minimum,
-iterated), on the paper robot at the default 40 nodes.
+iterated), on the paper robot at the default node count (problems/paper.toml).
 
     /tmp/venv/bin/python scripts/bench_hybrid.py [--repeats 12] [--fp-repeats 3]
 
@@ -81,7 +81,7 @@ def main(argv=None):
         its = [r[2] for r in rows]
         tube = [r[3] for r in rows]
         med_wall[model] = statistics.median(wall)
-        print(f"\n{model} (paper, 40 nodes, {fm.nlp.nx} variables, {fm.nlp.ng} constraints;"
+        print(f"\n{model} (paper, {fm.structure.tube.intervals} nodes, {fm.nlp.nx} variables, {fm.nlp.ng} constraints;"
               f" build {fm.build_seconds:.1f} s): cold solve {cold:.2f} s")
         print(f"  warm, median of {len(rows)}: solve_forward {statistics.median(wall) * 1e3:.1f} ms"
               f" (min {min(wall) * 1e3:.1f}), IPOPT {statistics.median(ipopt) * 1e3:.1f} ms,"
