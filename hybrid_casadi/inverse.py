@@ -36,7 +36,6 @@ import casadi as ca
 import numpy as np
 
 from . import closedform as cf
-from .field import magnet_field
 from .nlp import HybridStructure, Mechanics, chain_parameters, structure_for
 from .packing import Pack
 from .params import Problem
@@ -460,8 +459,3 @@ def _round_trip(found: Problem, model: str, ikm: IKModel, sol: dict) -> dict:
     if rep.success:
         rep.stable, rep.min_eig = fm.stability(rep.x, p, rep.lam_g)
     return result_object(found, model, fm, rep, p, nodes_s, time.perf_counter() - t0)
-
-
-def field_direction_at_tip(problem: Problem, result: dict) -> np.ndarray:
-    b = magnet_field(problem.magnet, np.asarray(result["tube_tip"]))
-    return b / np.linalg.norm(b)

@@ -33,11 +33,6 @@ def quat_to_rot(q):
     )
 
 
-def quat_rotate(q, v):
-    """R(q) v (CasADi)."""
-    return ca.mtimes(quat_to_rot(q), v)
-
-
 def quat_to_rot_np(q: np.ndarray, normalize: bool = True) -> np.ndarray:
     """Rotation matrices of (..., 4) quaternions (normalised first unless `normalize` is
     False: then the matrix is the one the NLP uses, orthonormal only if |q| = 1)."""
