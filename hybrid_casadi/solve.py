@@ -60,6 +60,8 @@ class CompiledNLP:
         warm.update({"grad_f": self.solver.get_function("nlp_grad_f"),
                      "jac_g": self.solver.get_function("nlp_jac_g"),
                      "hess_lag": self.solver.get_function("nlp_hess_l")})
+        # a warm start that needs more than 100 iterations has failed: callers fall back cold
+        warm["ipopt.max_iter"] = min(int(options.get("ipopt.max_iter", 500)), 100)
         warm.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                      "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-7,
                      "ipopt.warm_start_slack_bound_push": 1e-9})
