@@ -127,7 +127,9 @@ class IKModel:
         lbg = np.zeros(g.numel())
         ubg = np.concatenate([np.zeros(geq.numel()), np.full(gin.numel(), np.inf)])
         self.var, self.par = var, par
-        self.nlp = CompiledNLP(var.vector, par.vector, f, g, lbg, ubg, ipopt_options(tol, max_iter))
+        # the continuation's second stage runs on the warm solver: keep the full iteration limit
+        self.nlp = CompiledNLP(var.vector, par.vector, f, g, lbg, ubg, ipopt_options(tol, max_iter),
+                               warm_max_iter=None)
         self.field_at_tip = ca.Function("field_tip", [var.vector, par.vector], [mech.field_at_tip])
         self.tip_function = ca.Function("tip", [var.vector, par.vector], [tip, tip_dir])
         self.last = None

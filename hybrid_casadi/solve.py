@@ -49,7 +49,7 @@ def ipopt_options(tol: float = 1e-10, max_iter: int = 500, print_level: int = 0,
 class CompiledNLP:
     """An IPOPT solver built once for a structure; `solve` warm-starts from the last solution."""
 
-    def __init__(self, x, p, f, g, lbg, ubg, options: dict):
+    def __init__(self, x, p, f, g, lbg, ubg, options: dict, warm_max_iter: int | None = 100):
         t0 = time.perf_counter()
         self.nx, self.ng = x.numel(), g.numel()
         self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
@@ -60,8 +60,10 @@ class CompiledNLP:
         warm.update({"grad_f": self.solver.get_function("nlp_grad_f"),
                      "jac_g": self.solver.get_function("nlp_jac_g"),
                      "hess_lag": self.solver.get_function("nlp_hess_l")})
-        # a warm start that needs more than 100 iterations has failed: callers fall back cold
-        warm["ipopt.max_iter"] = min(int(options.get("ipopt.max_iter", 500)), 100)
+        # forward statics: a warm start that needs more than 100 iterations has failed and the
+        # callers fall back to a cold start (None keeps the cold solver's limit)
+        if warm_max_iter is not None:
+            warm["ipopt.max_iter"] = min(int(options.get("ipopt.max_iter", 500)), warm_max_iter)
         warm.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                      "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-7,
                      "ipopt.warm_start_slack_bound_push": 1e-9})
