@@ -150,30 +150,22 @@ def compare(prob, label, tol_ball=1e-6, tol_T=None):
     return res, fp
 
 
-@pytest.mark.parametrize("tension,extended,direction", [(3.924, 4, "-y")])
-def test_coupled_literal_tube_matches_fixed_point(tension, extended, direction):
-    prob = problem(LITERAL, tension, extended, direction, nodes=40)
-    compare(prob, f"literal {tension} N, {extended} ext, {direction}")
+SLOW = pytest.mark.slow
+FIXED_POINT_CASES = [
+    pytest.param(LITERAL, 3.924, 4, "-y", id="literal-3.924-4--y"),
+    pytest.param(LITERAL, 13.734, 8, "+y", id="literal-13.734-8-+y", marks=SLOW),
+    pytest.param(LITERAL, 0.0, 4, "+z", id="literal-0.0-4-+z", marks=SLOW),
+    pytest.param(PAPER, 3.924, 4, "+y", id="paper-3.924-4-+y"),
+    pytest.param(PAPER, 13.734, 8, "+z", id="paper-13.734-8-+z", marks=SLOW),
+    pytest.param(PAPER, 0.0, 8, "-y", id="paper-0.0-8--y", marks=SLOW),
+]
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("tension,extended,direction", [(13.734, 8, "+y"), (0.0, 4, "+z")])
-def test_coupled_literal_tube_matches_fixed_point_more(tension, extended, direction):
-    prob = problem(LITERAL, tension, extended, direction, nodes=40)
-    compare(prob, f"literal {tension} N, {extended} ext, {direction}")
-
-
-@pytest.mark.parametrize("tension,extended,direction", [(3.924, 4, "+y")])
-def test_coupled_soft_tube_matches_fixed_point(tension, extended, direction):
-    prob = problem(PAPER, tension, extended, direction, nodes=40)
-    compare(prob, f"paper {tension} N, {extended} ext, {direction}")
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("tension,extended,direction", [(13.734, 8, "+z"), (0.0, 8, "-y")])
-def test_coupled_soft_tube_matches_fixed_point_more(tension, extended, direction):
-    prob = problem(PAPER, tension, extended, direction, nodes=40)
-    compare(prob, f"paper {tension} N, {extended} ext, {direction}")
+@pytest.mark.parametrize("path,tension,extended,direction", FIXED_POINT_CASES)
+def test_coupled_matches_fixed_point(path, tension, extended, direction):
+    """Stiff (literal) and soft (paper) tubes: the coupled NLP equals the fixed point."""
+    prob = problem(path, tension, extended, direction, nodes=40)
+    compare(prob, f"{'literal' if path == LITERAL else 'paper'} {tension} N, {extended} ext, {direction}")
 
 
 def test_coupled_on_very_stiff_tube_equals_sequential():
