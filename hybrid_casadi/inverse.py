@@ -458,6 +458,5 @@ def _round_trip(found: Problem, model: str, ikm: IKModel, sol: dict) -> dict:
     rep = fm.nlp.solve(x0, p, lam_g0=lam)
     if not rep.success:  # not an equilibrium IPOPT can confirm from there: a plain solve
         rep = fm.nlp.solve(x0, p)
-    if rep.success:
-        rep.stable, rep.min_eig = fm.stability(rep.x, p, rep.lam_g)
+    fm.judge(rep, p)
     return result_object(found, model, fm, rep, p, nodes_s, time.perf_counter() - t0)

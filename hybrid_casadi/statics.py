@@ -137,6 +137,14 @@ class ForwardModel:
                 for k, v in zip(self.output_names, vals, strict=True)}
 
     # ------------------------------------------------------------------ stability
+    def judge(self, rep: SolveReport, p) -> SolveReport:
+        """Attach `stable` and `min_eig` to a report (False / nan when IPOPT failed)."""
+        if rep.success:
+            rep.stable, rep.min_eig = self.stability(rep.x, p, rep.lam_g)
+        else:
+            rep.stable, rep.min_eig = False, float("nan")
+        return rep
+
     def stability(self, x, p, lam_g) -> tuple[bool, float]:
         """Strict local minimum? Smallest eigenvalue of the reduced Hessian of the energy.
 
@@ -280,7 +288,7 @@ def solve_forward(problem: Problem, model: str = "sequential", starts: int | Non
         p = fm.parameters(problem, nodes_s)
         rep = fm.nlp.solve(fm.last.x, p, lam_g0=fm.last.lam_g, lam_x0=fm.last.lam_x)
         if rep.success:
-            rep.stable, rep.min_eig = fm.stability(rep.x, p, rep.lam_g)
+            fm.judge(rep, p)
             fm.last = rep
             return fm, rep, p, nodes_s
     p_tube = tube_fm.parameters(problem, nodes_s)
@@ -335,11 +343,7 @@ def solve_forward(problem: Problem, model: str = "sequential", starts: int | Non
             moved, rep = np.max(np.abs(new.x - rep.x)), new
             if moved < 1e-13:
                 break
-        if rep.success:
-            stable, eig = fm.stability(rep.x, p, rep.lam_g)
-            rep.stable, rep.min_eig = stable, eig
-        else:
-            rep.stable, rep.min_eig = False, float("nan")
+        fm.judge(rep, p)
         if best is None or _better(rep, best):
             best = rep
     fm.last = best
@@ -444,10 +448,8 @@ def result_object(problem, model, fm, rep, p, nodes_s, seconds) -> dict:
     result["energy"]["total"] = float(sum(v for k, v in result["energy"].items()
                                           if k in ("elastic", "tendon", "gravitational", "loads", "magnetic")))
     if rep.success:
-        stable = getattr(rep, "stable", None)
-        if stable is None:
-            stable, eig = fm.stability(rep.x, p, rep.lam_g)
-            rep.stable, rep.min_eig = stable, eig
+        if getattr(rep, "stable", None) is None:
+            fm.judge(rep, p)
         result["stable"] = bool(rep.stable)
         result["solver"]["reduced_hessian_min_eigenvalue"] = float(rep.min_eig)
     return result
