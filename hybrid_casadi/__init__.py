@@ -1,20 +1,26 @@
 """hybrid_casadi: statics, kinematics and inverse kinematics of hybrid tendon + magnetic
 ball-chain continuum robots (Pittiglio et al.), with the tube's Cosserat equations and the
-chain's magnetic energy in one CasADi/IPOPT problem."""
+chain's magnetic energy in one CasADi/IPOPT problem.
 
-import os as _os
+The public API (see the README's "Python" section)::
 
-# The dense and sparse systems here are small (a few hundred to a few thousand unknowns):
-# BLAS/OpenMP threads only add overhead, and on a loaded machine they are ruinous
-# (a 500 x 500 eigh: 16 ms single-threaded, seconds multi-threaded). Parallelism is by
-# process (`batch --workers`). Set before numpy loads; `stability` also limits at run time.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    _os.environ.setdefault(_var, "1")
+    import hybrid_casadi as hc
+    problem = hc.load_problem("problems/paper.toml", {"tube.tendons.0.tension": 13.734})
+    result = hc.forward(problem, model="coupled")        # ForwardResult
+    ik = hc.inverse(problem, result.tip, result.tip_direction)   # IKResult
 
-from .params import MU0, Chain, Environment, Magnet, PointLoad, Problem, Tendon, Tube  # noqa: E402
-from .problem import load_problem  # noqa: E402
-from .validation import ProblemError  # noqa: E402
+Importing the package changes no global state (environment variables, thread pools, the
+matplotlib backend) and loads neither CasADi's solvers nor matplotlib; the command line sets
+its process-wide options where the process starts.
+"""
 
-__all__ = ["MU0", "Chain", "Environment", "Magnet", "PointLoad", "Problem", "ProblemError",
-           "Tendon", "Tube", "load_problem"]
+from .api import MODELS, forward, inverse, load_problem, sweep, workspace
+from .document import to_document, with_values
+from .params import MU0, Chain, Environment, Magnet, PointLoad, Problem, Tendon, Tube
+from .results import ForwardResult, IKResult, Result, WorkspaceResult
+from .validation import ProblemError
+
+__all__ = ["MODELS", "MU0", "Chain", "Environment", "ForwardResult", "IKResult", "Magnet", "PointLoad",
+           "Problem", "ProblemError", "Result", "Tendon", "Tube", "WorkspaceResult", "forward", "inverse",
+           "load_problem", "sweep", "to_document", "with_values", "workspace"]
 __version__ = "0.1.0"

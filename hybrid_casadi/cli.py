@@ -7,7 +7,7 @@ Exit status: 0 done; 1 the solver failed (the JSON still says so); 2 bad input
 from __future__ import annotations
 
 import argparse
-import json
+import os
 import sys
 
 from .validation import ProblemError
@@ -62,28 +62,25 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _emit(result: dict, as_json: bool, summary) -> None:
-    if as_json:
-        print(json.dumps(result, indent=None))
-    else:
-        print(summary(result))
+def _emit(result, as_json: bool, summary) -> None:
+    """Print a result object: its JSON (exactly `Result.to_json`) or the one-screen summary."""
+    print(result.to_json() if as_json else summary(result.data))
 
 
 def run(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    from .problem import load_problem
+    from . import api
 
     if args.command == "batch":
         from .batch import run_batch_cli
 
         return run_batch_cli(args)
 
-    problem = load_problem(args.problem, args.overrides)
+    problem = api.load_problem(args.problem, args.overrides)
     if args.command == "workspace":
-        from .closedform import workspace_result
         from .report import summarize_workspace
 
-        result = workspace_result(problem)
+        result = api.workspace(problem)
         if args.plot:
             from .plots import plot_workspace
 
@@ -94,39 +91,41 @@ def run(argv: list[str] | None = None) -> int:
     if args.command == "forward":
         from .report import summarize_forward
 
-        if args.model == "closed-form":
-            from .closedform import forward_result
-
-            result = forward_result(problem)
-        else:
-            from .statics import forward_result
-
-            result = forward_result(problem, model=args.model, starts=args.starts)
+        result = api.forward(problem, model=args.model, starts=args.starts)
         if args.plot:
             from .plots import plot_robot
 
-            plot_robot(result, problem, args.plot)
+            plot_robot(result.data, problem, args.plot)
         _emit(result, args.json, summarize_forward)
-        return EXIT_OK if result["status"] == "solved" else EXIT_FAILED
+        return EXIT_OK if result.solved else EXIT_FAILED
 
     if args.command == "ik":
         from .report import summarize_ik
 
-        if args.model == "closed-form":
-            from .closedform import ik_result
-
-            result = ik_result(problem, args.goal, args.direction)
-        else:
-            from .inverse import ik_result
-
-            result = ik_result(problem, args.goal, args.direction, model=args.model,
-                               place_magnet=args.place_magnet)
+        result = api.inverse(problem, args.goal, args.direction, model=args.model,
+                             place_magnet=args.place_magnet)
         _emit(result, args.json, summarize_ik)
-        return {"solved": EXIT_OK, "unreachable": EXIT_UNREACHABLE}.get(result["status"], EXIT_FAILED)
+        return {"solved": EXIT_OK, "unreachable": EXIT_UNREACHABLE}.get(result.status, EXIT_FAILED)
     raise AssertionError(args.command)
 
 
+def _process_setup() -> None:
+    """Process-wide settings, made where a process starts (never on import).
+
+    The linear systems here are small (hundreds to thousands of unknowns): BLAS/OpenMP
+    threads only add overhead, and on a loaded machine they are ruinous (a 500 x 500 eigh:
+    16 ms single-threaded, seconds multi-threaded). Parallelism is by process (batch
+    workers inherit the environment variables).
+    """
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)
+
+
 def main(argv: list[str] | None = None) -> int:
+    _process_setup()
     try:
         code = run(argv)
     except ProblemError as exc:
