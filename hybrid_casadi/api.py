@@ -176,6 +176,11 @@ def workspace(problem: Problem) -> WorkspaceResult:
     return WorkspaceResult(workspace_result(problem))
 
 
+def _scalar(value):
+    """numpy scalars and arrays as plain Python values (for documents and JSON)."""
+    return value.tolist() if hasattr(value, "tolist") else value
+
+
 def sweep(problem: Problem, axes: Mapping[str, Sequence], model: str = "sequential",
           *, warm: bool = True) -> list[ForwardResult]:
     """Forward solves over every combination of the ``axes`` values (last axis fastest).
@@ -211,7 +216,7 @@ def sweep(problem: Problem, axes: Mapping[str, Sequence], model: str = "sequenti
     check_model(model)
     keys = list(axes)
     results = []
-    for combo in itertools.product(*(list(axes[k]) for k in keys)):
+    for combo in itertools.product(*([_scalar(v) for v in axes[k]] for k in keys)):
         values = dict(zip(keys, combo, strict=True))
         case = with_values(problem, values)
         data = forward_object(case, model, warm=warm and model != "closed-form")
