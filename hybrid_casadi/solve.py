@@ -10,6 +10,13 @@ import numpy as np
 
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 
+WARM_MAX_ITER = 30
+"""Iteration cap of a warm re-solve (forward statics). A warm start is worth having only when
+it beats a cold solve, and a cold solve of the one NLP after its pre-solves takes about 25
+iterations (the paper's 24 cases: median 25); a warm solve that needs more has failed at its
+job, and the callers fall back to a cold start. (Was 100: a failed warm start then cost up to
+100 iterations, 0.3-3.9 s, before the fallback.)"""
+
 
 @dataclass
 class SolveReport:
@@ -49,7 +56,7 @@ def ipopt_options(tol: float = 1e-10, max_iter: int = 500, print_level: int = 0,
 class CompiledNLP:
     """An IPOPT solver built once for a structure; `solve` warm-starts from the last solution."""
 
-    def __init__(self, x, p, f, g, lbg, ubg, options: dict, warm_max_iter: int | None = 100):
+    def __init__(self, x, p, f, g, lbg, ubg, options: dict, warm_max_iter: int | None = WARM_MAX_ITER):
         t0 = time.perf_counter()
         self.nx, self.ng = x.numel(), g.numel()
         self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
@@ -60,8 +67,8 @@ class CompiledNLP:
         warm.update({"grad_f": self.solver.get_function("nlp_grad_f"),
                      "jac_g": self.solver.get_function("nlp_jac_g"),
                      "hess_lag": self.solver.get_function("nlp_hess_l")})
-        # forward statics: a warm start that needs more than 100 iterations has failed and the
-        # callers fall back to a cold start (None keeps the cold solver's limit)
+        # forward statics: a warm start that needs more than WARM_MAX_ITER iterations has failed
+        # and the callers fall back to a cold start (None keeps the cold solver's limit)
         if warm_max_iter is not None:
             warm["ipopt.max_iter"] = min(int(options.get("ipopt.max_iter", 500)), warm_max_iter)
         warm.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
