@@ -337,3 +337,154 @@ def test_front_view_range_of_a_telescoping_chain():
     a1, b1 = cf.workspace_angles(0.075, r_d, n, d, telescoping=True)
     a2, b2 = cf.workspace_angles(0.075, r_d, n, d)
     assert float(b1) == float(b2) and float(a1) == float(a2)
+
+
+# ------------------------------------------------------------------- IK: roots on the ends of (0, n d]
+# Goals built by construction: a closed-form tube tip at a known tension and phi, plus s* along a
+# unit direction. s* = n d is the paper's case (all n balls out), a root on the end of the search
+# interval; s* = n d / 2 lies on an interior grid point of the root search; s* = 1e-4 n d just above
+# s = 0. The IK may pick another root when there are several: the check is the round trip, and
+# that the constructed root is the one returned where it is provably the answer.
+F_END = 9.77  # N (issue 9's tension): k = 1.12 rad
+SMAX = N_EXT * D
+
+
+def _kw(problem):
+    return dict(theta_t=THETA, length=L, offset=OFFSET,
+                bending_stiffness=problem.tube.bending_stiffness)
+
+
+def _ik(problem, goals, dirs, prefer="tension"):
+    return cf.inverse_kinematics(goals, dirs, max_tension=problem.ik.max_tension, n=N_EXT,
+                                 ball_diameter=D, paper_checks=False, prefer=prefer,
+                                 **_kw(problem))
+
+
+def _round_trip(problem, sol):
+    return cf.forward_kinematics(sol.tension, sol.phi, sol.chain_direction,
+                                 chain_length=sol.chain_length, **_kw(problem))
+
+
+def reference_roots(goal, v, ei, k_lim, smax=SMAX, m=20001):
+    """All s in (0, smax] where goal - s v is a tube tip with k <= k_lim (independent of the
+    module): the axial condition z = l sin k / k at k = 2 atan2(rho, z) (a tube tip with bending
+    angle k lies at polar angle k / 2), sign changes on a fine grid (denser near 0), brentq."""
+    from scipy.optimize import brentq
+
+    def h(s):
+        p = goal - s * v
+        k = 2.0 * math.atan2(math.hypot(p[0], p[1]), p[2])
+        return p[2] - (L * math.sin(k) / k if k else L)
+
+    def k_of(s):
+        p = goal - s * v
+        return 2.0 * math.atan2(math.hypot(p[0], p[1]), p[2])
+
+    grid = np.unique(np.concatenate([np.linspace(0.0, smax, m), np.geomspace(1e-9 * smax, smax, 2000)]))
+    hv = np.array([h(s) for s in grid])
+    roots = [float(grid[j]) for j in np.flatnonzero(hv == 0)]
+    for j in np.flatnonzero(np.signbit(hv[:-1]) != np.signbit(hv[1:])):
+        if hv[j] != 0 and hv[j + 1] != 0:
+            roots.append(brentq(h, grid[j], grid[j + 1], xtol=1e-16, rtol=1e-15))
+    return sorted(s for s in roots if s > 0 and k_of(s) <= k_lim * (1 + 1e-12))
+
+
+@pytest.mark.parametrize("frac", [1.0, 0.5, 1e-4])
+def test_ik_finds_constructed_root_at_end_middle_and_start(problem, ei, frac):
+    rng = np.random.default_rng(9)
+    phi = np.repeat(np.linspace(-math.pi, math.pi, 6, endpoint=False), 50)
+    tension = np.tile([F_END, 0.0, 3.0, 19.9, 9.77, 15.0, 1.0, 9.77, 6.0, 12.0], 30)
+    b = rng.normal(size=(phi.size, 3))
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    s_star = frac * SMAX
+    goals = cf.forward_kinematics(tension, phi, b, chain_length=s_star, **_kw(problem))
+    # the closed-form goal agrees with the independent rotation-matrix model
+    for i in range(0, phi.size, 37):
+        np.testing.assert_allclose(goals[i], reference_tip(tension[i], phi[i], b[i], s_star, ei),
+                                   atol=1e-15)
+    k_lim = cf.k_max(L, OFFSET, problem.tube.bending_stiffness, problem.ik.max_tension)
+    for prefer in ("tension", "extension"):
+        sol = _ik(problem, goals, b, prefer)
+        assert sol.feasible.all(), (prefer, np.flatnonzero(~sol.feasible))
+        assert np.max(np.linalg.norm(_round_trip(problem, sol) - goals, axis=1)) < 1e-9
+        assert np.all((sol.chain_length > 0) & (sol.chain_length <= SMAX))
+        if frac == 1.0 and prefer == "extension":
+            # no root lies beyond n d, so the largest is the constructed one
+            np.testing.assert_allclose(sol.chain_length, SMAX, rtol=1e-12, atol=0)
+    if frac != 1.0:
+        sols = [_ik(problem, goals, b, p) for p in ("tension", "extension")]
+        unique = 0
+        for i in range(0, phi.size, 5):
+            roots = reference_roots(goals[i], b[i], ei, k_lim)
+            assert any(abs(r - s_star) < 1e-9 for r in roots), i
+            if len(roots) == 1:
+                unique += 1
+                for sol in sols:
+                    assert sol.chain_length[i] == pytest.approx(s_star, rel=1e-6, abs=1e-12), i
+                    assert sol.tension[i] == pytest.approx(tension[i], abs=1e-6), i
+        assert unique >= 10
+
+
+def _tip_and_tangents(k, psi):
+    """Tube tip p(k, psi) = l ((1 - cos k)/k cos psi, (1 - cos k)/k sin psi, sin k / k) and its
+    partial derivatives by k and psi (hand-derived)."""
+    a, c = (1 - math.cos(k)) / k, math.sin(k) / k
+    da = (k * math.sin(k) - (1 - math.cos(k))) / k**2
+    dc = (k * math.cos(k) - math.sin(k)) / k**2
+    p = L * np.array([a * math.cos(psi), a * math.sin(psi), c])
+    dk = L * np.array([da * math.cos(psi), da * math.sin(psi), dc])
+    dpsi = L * np.array([-a * math.sin(psi), a * math.cos(psi), 0.0])
+    return p, dk, dpsi
+
+
+@pytest.mark.parametrize("s_star", [SMAX, 0.5 * SMAX, 0.37 * SMAX, 1e-4 * SMAX])
+def test_ik_near_tangent_double_roots(problem, ei, s_star):
+    """Lines tangent to the tube-tip surface (a double root at s*) and chords between two tube
+    tips 1 um apart (two roots 1 um apart, inside one cell of the root search's grid)."""
+    rng = np.random.default_rng(19)
+    goals, dirs, pair = [], [], []
+    for k in (0.3, 1.117, 2.0):
+        for psi in (-2.5, 0.4, 1.9):
+            p, dk, dpsi = _tip_and_tangents(k, psi)
+            for _ in range(3):
+                w = rng.normal(size=2)
+                v = w[0] * dk / np.linalg.norm(dk) + w[1] * dpsi / np.linalg.norm(dpsi)
+                v /= np.linalg.norm(v)
+                goals.append(p + s_star * v)
+                dirs.append(v)
+                pair.append(None)
+                # chord: roots at s* (at p) and s* - delta (at p1)
+                p1, _, _ = _tip_and_tangents(k + 1e-6 * w[0] / L, psi + 1e-6 * w[1] / L)
+                delta = np.linalg.norm(p1 - p)
+                u = (p1 - p) / delta
+                if s_star - delta > 0:
+                    goals.append(p + s_star * u)
+                    dirs.append(u)
+                    pair.append(s_star - delta)
+    goals, dirs = np.array(goals), np.array(dirs)
+    for prefer in ("tension", "extension"):
+        sol = _ik(problem, goals, dirs, prefer)
+        assert sol.feasible.all(), (prefer, np.flatnonzero(~sol.feasible))
+        assert np.max(np.linalg.norm(_round_trip(problem, sol) - goals, axis=1)) < 1e-9
+        if s_star == SMAX and prefer == "extension":
+            np.testing.assert_allclose(sol.chain_length, SMAX, rtol=1e-9, atol=0)
+
+
+def test_ik_result_and_cli_solve_a_full_extension_goal(problem):
+    # tube tip at 9.77 N, phi = 0, chain of n d pointing outward and up at 45 deg: inside the
+    # paper's bounds (the paper checks pass) and solved exactly with l_c = n d
+    psi = THETA
+    b = np.array([math.cos(psi), math.sin(psi), 1.0]) / math.sqrt(2.0)
+    goal = cf.forward_kinematics(F_END, 0.0, b, chain_length=SMAX, **_kw(problem))
+    r = cf.ik_result(problem, goal, b)
+    assert r["status"] == "solved", r["reason"]
+    assert r["position_error"] < 1e-9 and r["direction_error"] < 1e-7
+    proc = subprocess.run(
+        [sys.executable, "-m", "hybrid_casadi", "ik", str(PAPER), "--model", "closed-form",
+         "--goal", *map(repr, goal.tolist()), "--direction", *map(repr, b.tolist()), "--json"],
+        capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    obj = json.loads(proc.stdout)
+    assert obj["status"] == "solved" and obj["position_error"] < 1e-9
+    assert 0 < obj["chain_length"] <= SMAX
+    np.testing.assert_allclose(obj["tip"], goal, atol=1e-9)
