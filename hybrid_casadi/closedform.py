@@ -406,6 +406,55 @@ def _golden_min(f, a, b, iterations=80):
     return 0.5 * (a + b)
 
 
+def _brackets(g, sg, residual, tol):
+    """Candidate brackets [lo, hi] for the roots of the residual g on (rows, grid points).
+
+    g (t, G+1) holds the residual at the grid sg (G+1,). Three kinds of candidates, each a row
+    index ``gi`` with ``lo <= hi``:
+
+    * cells with a sign change (or an exact zero on their right end);
+    * grid points with ``|g| <= tol``, as zero-width brackets: a root on a grid point, in
+      particular on the end points s = 0 and s = n d (the paper's case of all n balls out),
+      whose rounded residual has either sign and so may show no sign change (``tol`` is a
+      rounding level, well below the acceptance test, so that a root just beside a grid
+      point is bisected instead);
+    * local minima of |g| without a sign change next to them, the two end points included
+      (there the one neighbour decides): a near-tangent pair of roots, or a double root,
+      inside a cell. The extremum xe of g over the neighbouring cells is found by golden
+      section (`_golden_min`), and [a, xe], [xe, b], [xe, xe] are returned: if g crosses zero
+      there both sides are brackets, if it only touches zero the extremum is the root.
+
+    ``residual(x, rows)`` evaluates g at x for the given rows. Candidates without a root are
+    rejected later by the residual test of `inverse_kinematics`.
+    """
+    t, npts = g.shape
+    neg = np.signbit(g)
+    a = np.abs(g)
+    change = (neg[:, :-1] != neg[:, 1:]) | (g[:, 1:] == 0)
+    gi, cj = np.nonzero(change)
+    lo, hi = [sg[cj]], [sg[cj + 1]]
+    gz, jz = np.nonzero(a <= tol)
+    gis = [gi, gz]
+    lo.append(sg[jz])
+    hi.append(sg[jz])
+    big = np.full((t, 1), np.inf)
+    a_left = np.concatenate([big, a[:, :-1]], axis=1)
+    a_right = np.concatenate([a[:, 1:], big], axis=1)
+    n_left = np.concatenate([neg[:, :1], neg[:, :-1]], axis=1)
+    n_right = np.concatenate([neg[:, 1:], neg[:, -1:]], axis=1)
+    is_min = (a <= a_left) & (a <= a_right) & (n_left == neg) & (n_right == neg)
+    gm, jm = np.nonzero(is_min)
+    if gm.size:
+        left = sg[np.maximum(jm - 1, 0)]
+        right = sg[np.minimum(jm + 1, npts - 1)]
+        sgn = np.where(neg[gm, jm], -1.0, 1.0)
+        xe = _golden_min(lambda x: sgn * residual(x, gm), left, right)
+        gis += [gm, gm, gm]
+        lo += [left, xe, xe]
+        hi += [xe, right, xe]
+    return np.concatenate(gis), np.concatenate(lo), np.concatenate(hi)
+
+
 def inverse_kinematics(goal, direction, *, theta_t, length, offset, bending_stiffness,
                        max_tension, n, ball_diameter, base=(0.0, 0.0, 0.0),
                        paper_checks=True, prefer="tension", grid=128) -> IKSolution:
@@ -449,36 +498,25 @@ def inverse_kinematics(goal, direction, *, theta_t, length, offset, bending_stif
 
     s_best = np.full(m, np.nan)
     gam_best = np.full(m, np.nan)
+    tol_res = 1e-12 * max(length, 1.0)  # m: accepted residual = distance of the re-run tip to the goal
     todo = np.flatnonzero(reason == OK)
     if smax > 0 and todo.size:
         sg = np.linspace(0.0, smax, grid + 1)
         g, _, _ = _residual(np.broadcast_to(sg, (todo.size, grid + 1)), q[todo, None, :],
                             v[todo, None, :], length)
-        change = (np.signbit(g[:, :-1]) != np.signbit(g[:, 1:])) | (g[:, 1:] == 0)
-        gi, cj = np.nonzero(change)
-        lo, hi = sg[cj], sg[cj + 1]
-        # near-tangent pairs of roots inside one cell show no sign change: look for a local
-        # minimum of |g| on the grid and the extremum of g near it (golden section); if g
-        # crosses zero there, both sides are brackets, if it only touches, the extremum is a root
-        a = np.abs(g)
-        same = (np.signbit(g[:, :-2]) == np.signbit(g[:, 1:-1])) & (
-            np.signbit(g[:, 2:]) == np.signbit(g[:, 1:-1]))
-        gm_i, cm = np.nonzero(same & (a[:, 1:-1] <= a[:, :-2]) & (a[:, 1:-1] <= a[:, 2:]))
-        if gm_i.size:
-            sgn = np.where(np.signbit(g[gm_i, cm + 1]), -1.0, 1.0)
-            xe = _golden_min(lambda x: sgn * _residual(x, q[todo[gm_i]], v[todo[gm_i]], length)[0],
-                             sg[cm], sg[cm + 2])
-            gi = np.concatenate([gi, gm_i, gm_i, gm_i])
-            lo = np.concatenate([lo, sg[cm], xe, xe])
-            hi = np.concatenate([hi, xe, sg[cm + 2], xe])
+        gi, lo, hi = _brackets(g, sg, lambda x, rows: _residual(x, q[todo[rows]], v[todo[rows]],
+                                                                length)[0], 1e-3 * tol_res)
         qc, vc = q[todo[gi]], v[todo[gi]]
-        neg_lo = np.signbit(_residual(lo, qc, vc, length)[0])
+        wide = np.flatnonzero(lo < hi)  # zero-width candidates need no bisection
+        lo_w, hi_w, qw, vw = lo[wide], hi[wide], qc[wide], vc[wide]
+        neg_lo = np.signbit(_residual(lo_w, qw, vw, length)[0])
         for _ in range(64):
-            mid = 0.5 * (lo + hi)
-            gm, _, _ = _residual(mid, qc, vc, length)
+            mid = 0.5 * (lo_w + hi_w)
+            gm, _, _ = _residual(mid, qw, vw, length)
             same = np.signbit(gm) == neg_lo
-            lo = np.where(same, mid, lo)
-            hi = np.where(same, hi, mid)
+            lo_w = np.where(same, mid, lo_w)
+            hi_w = np.where(same, hi_w, mid)
+        lo[wide], hi[wide] = lo_w, hi_w
         # take the end with the smaller residual
         glo, gam_lo, _ = _residual(lo, qc, vc, length)
         ghi, gam_hi, _ = _residual(hi, qc, vc, length)
@@ -486,7 +524,7 @@ def inverse_kinematics(goal, direction, *, theta_t, length, offset, bending_stif
         sc = np.where(use_hi, hi, lo)
         gc = np.where(use_hi, gam_hi, gam_lo)
         ok = (sc > 0) & (2.0 * gc <= kmax * (1 + 1e-12) + 1e-15) & (np.minimum(
-            np.abs(glo), np.abs(ghi)) <= 1e-12 * max(length, 1.0))
+            np.abs(glo), np.abs(ghi)) <= tol_res)
         key = 2.0 * gc if prefer == "tension" else -sc
         key = np.where(ok, key, np.inf)
         # per goal: the candidate with the smallest key
