@@ -1,4 +1,5 @@
-"""Closed-form kinematics and workspace (paper III-IV, NOTES 2, 4, 5).
+"""Closed-form kinematics and workspace (paper sections III-IV; docs/model.md, 'Frames and
+conventions', 'Equations and corrections to the paper' and 'Dexterity and workspace').
 
 Expected values are derived here from geometry (an independent forward model built from
 rotation matrices and the radius of curvature, hand arithmetic for the workspace angles),
@@ -89,7 +90,8 @@ def test_ik_then_fk_reproduces_200_random_goals(problem, ei):
                                  length=L, offset=OFFSET, bending_stiffness=ei,
                                  chain_length=sol.chain_length)
     assert np.max(np.linalg.norm(tips - goals, axis=1)) < 1e-9
-    # tension relation of NOTES 2: F = 2 EI (1 - cos k) / (d_t p_ix), p_ix in-plane lateral tip
+    # the paper's tension relation (docs/model.md, 'Equations and corrections to the paper'):
+    # F = 2 EI (1 - cos k) / (d_t p_ix), p_ix in-plane lateral tip
     k = sol.tension * OFFSET * L / ei
     p_ix = np.hypot(sol.tube_tip[:, 0], sol.tube_tip[:, 1])
     ok = k > 1e-3
