@@ -202,9 +202,8 @@ def inverse_kinematics(goal, direction, *, theta_t, length, offset, bending_stif
     """Closed-form inverse kinematics (paper section III-B), vectorised over goals.
 
     The approach direction v_g (normalised here) is also the chain direction. Unknowns: the
-    bending angle k in [0, k_max]
-    (k_max = min(2.331, max_tension offset l / EI)), the extended chain length
-    s* in (0, n d], and phi. The fixed-length tube tip must be exactly p_i = p_g - s* v_g,
+    bending angle k in [0, k_max] (k_max = min(2.331, max_tension offset l / EI)), the
+    extended chain length s* in (0, n d], and phi. The fixed-length tube tip must be exactly p_i = p_g - s* v_g,
     i.e. (radial and axial conditions) |p_i,xy| = l (1 - cos k)/k and p_i,z = l sin k / k.
     Both reduce to one scalar equation in s (see `_residual`; docs/model.md, 'Equations and
     corrections to the paper'): it is scanned on a grid of ``grid`` cells over [0, n d];
