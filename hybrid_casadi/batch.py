@@ -1,6 +1,6 @@
 """`hybrid-casadi batch`: every combination of a batch file's axes, one forward solve each.
 
-Batch file (TOML, contract in INTERFACE.md)::
+Batch file (TOML, contract in docs/interface.md)::
 
     base = "paper.toml"              # problem file, relative to the batch file
     [axes]                           # every combination is one case, in axis order
@@ -19,7 +19,7 @@ order, the file's `[set]`, the command line's `--set`, and the case's axis value
 Outputs in `--out DIR` (SI units: m, s; percentages in %):
 
 - `case_KK.json` (`KK` zero-padded to at least 2 digits, e.g. `case_07.json`): the
-  INTERFACE.md `forward` object plus `case` (index, axis inputs, model, overrides, base
+  `forward` object of docs/interface.md plus `case` (index, axis inputs, model, overrides, base
   file, SHA-256 of the case document, wall seconds), `tube_tip_proxy` (the proximal
   extended ball's centre, balls[N - n]; null without extended balls) and `lengths`
   (`tube` = l_t, `total` = l_t + n d). A case whose parameters are invalid or whose solve

@@ -37,8 +37,8 @@ distance / D       error     worst direction
 20                 0.06 %    on the axis
 =================  ========  =================
 
-(Br = 1.45 T; the ratio does not depend on Br), in line with /work/shared/NOTES.md
-section 3 (30 %, 12 %, 7 %, 3 %). The relative error of |B| is the same to 3 digits,
+(Br = 1.45 T; the ratio does not depend on Br), as tabulated in docs/model.md,
+'The external magnet's field' (30 %, 12 %, 6.6 %, 2.8 %). The relative error of |B| is the same to 3 digits,
 because on the axis the two fields are parallel.
 
 Numerical notes on the exact model

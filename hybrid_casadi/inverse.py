@@ -321,7 +321,7 @@ def _initial_point(ikm: IKModel, problem, goal, goal_dir, model, variant: int = 
 
 def ik_result(problem: Problem, goal, direction, model: str = "sequential",
               place_magnet: bool = False, warm: bool = False, max_starts: int | None = None) -> dict:
-    """The INTERFACE.md `ik` object: solve, then re-solve forward from the found inputs.
+    """The `ik` object of docs/interface.md: solve, then re-solve forward from the found inputs.
 
     The cold starts of `START_VARIANTS` are tried in turn (after the warm start, with
     `warm`) until one reproduces the goal; otherwise the attempt closest to the goal is

@@ -13,7 +13,7 @@ models differ only in how they are put together:
                    own equilibrium as constraints: the chain cannot load it), chain
                    constraints, inside balls fixed on the tube (paper eq. 7)
 
-Chain geometry (NOTES 4): the N - n inside balls sit on the centreline at
+Chain geometry (docs/model.md, 'Ball numbering and the tube-tip proxy'): the N - n inside balls sit on the centreline at
 s = L - k d (k = 0 is the tip), listed proximal first; the n extended balls follow,
 each touching the previous one. Coupled: each inside ball may slide along the lumen
 (P = p(s_k) + d xi_k t(s_k)); consecutive balls touch; the pusher wire, of fixed

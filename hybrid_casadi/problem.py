@@ -1,6 +1,6 @@
 """Problem files: read TOML, apply `--set PATH=VALUE` overrides, validate, build `Problem`.
 
-The file format is the contract of INTERFACE.md. All checks live in
+The file format is the contract of docs/interface.md. All checks live in
 `hybrid_casadi.validation`; this module only parses and converts.
 """
 

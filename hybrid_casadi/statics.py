@@ -1,5 +1,5 @@
 """Forward statics: build (once per structure), warm-start and solve the NLP of `nlp.py`,
-and turn the solution into the INTERFACE.md `forward` object."""
+and turn the solution into the `forward` object of docs/interface.md."""
 
 from __future__ import annotations
 
@@ -234,8 +234,8 @@ def get_model(structure: HybridStructure, tol: float, max_iter: int) -> ForwardM
 def chain_guess(problem: Problem, fm: ForwardModel, tube_x: np.ndarray, p: np.ndarray,
                 rng: np.random.Generator | None = None) -> dict:
     """Closed-form start: inside dipoles along the tangent (sign by polarity), the extended
-    chain straight along the field at the tube tip (NOTES 2), folded sideways when the
-    field points back into the tube."""
+    chain straight along the field at the tube tip, folded sideways when the field points
+    back into the tube (docs/model.md, 'Equations and corrections to the paper')."""
     st = fm.structure
     c = problem.chain
     out = fm.evaluate(tube_x, p)
@@ -373,7 +373,7 @@ def _load_qref(fm: ForwardModel, x, p, structure) -> np.ndarray:
 # ---------------------------------------------------------------------- result object
 def forward_result(problem: Problem, model: str = "sequential", starts: int | None = None,
                    warm: bool = False) -> dict:
-    """Solve and return the INTERFACE.md `forward` object (plain JSON types)."""
+    """Solve and return the `forward` object of docs/interface.md (plain JSON types)."""
     t0 = time.perf_counter()
     fm, rep, p, nodes_s = solve_forward(problem, model, starts, warm)
     seconds = time.perf_counter() - t0

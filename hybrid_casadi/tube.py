@@ -19,8 +19,8 @@ tendon of tension tau_i routed at body offset r_i and terminated at the tip: its
 length in the robot is int |p_t'| ds with p_t' = R (v + u x r_i). The stationarity
 (KKT) conditions of this problem are exactly Rucker & Webster's equations: the
 multipliers of the kinematic constraints are the internal force and moment, and the
-tendon term reproduces both the distributed tendon load and its tip load (NOTES 2:
-the rod plus tendon cut at s carries only the external loads distal of s).
+tendon term reproduces both the distributed tendon load and its tip load (docs/model.md,
+'Equations and corrections to the paper': the rod plus tendon cut at s carries only the external loads distal of s).
 
 Dead world-frame point moments are not conservative for finite rotations; they enter
 as the potential -M . 2 vec(q q_ref^*), whose gradient at q = q_ref is the dead moment;
