@@ -1,6 +1,6 @@
 """Dexterous-workspace demonstration (paper section V-B), simulated.
 
-Target: on the tube's main axis displaced 25 mm upwards (+x is up, NOTES 4), i.e.
+Target: on the tube's main axis displaced 25 mm upwards (+x is up, docs/model.md 'Frames and conventions'), i.e.
 (0.025, 0, z_t), r = 25 mm inside the paper's dexterous band d < r < r_d - d (r_d = 64.7 mm
 for 90 deg bending). z_t = 95.0 mm: the constant-curvature tube tip with 25 mm lateral
 deflection is at z = l sin k / k = 97.38 mm (k = 0.5026 rad), but a target ON that tip
@@ -14,7 +14,8 @@ v = (cos a, sin a, 0)) and in the side-view plane (x-z, v = (cos a, 0, sin a)). 
 * closed form (section III-B, chain length free in (0, n d]);
 * mechanics IK with the magnet fixed at its problem-file position (field model of the file);
 * mechanics IK with the magnet placed (--place-magnet) in the [ik] region of
-  problems/dexterity.toml, with the exact cylinder field (the magnet comes close, NOTES 3).
+  problems/dexterity.toml, with the exact cylinder field (the magnet comes close: see
+  docs/model.md, 'The external magnet's field').
 
 Writes out/dexterity/{results.json, table.csv, table.md, summary.md, dexterity.png}.
 

@@ -186,7 +186,7 @@ def straight_start(ref: ChainRef, tip, tangent, n_in_tangents):
     """Closed-form start: extended chain straight along the external field at the tube tip,
     inside dipoles along the local tangent, all signed by the polarity. Where that chain would
     run back into the tube (omega . t < 0.2) it is laid sideways (the unconstrained energy
-    is unbounded below once non-adjacent balls overlap, NOTES 5)."""
+    is unbounded below once non-adjacent balls overlap, docs/model.md 'Chain physics')."""
     b = ref.b_ext(np.asarray(tip, float))
     omega = ref.sign * b / np.linalg.norm(b)
     t = np.asarray(tangent, float)

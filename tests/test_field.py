@@ -6,7 +6,7 @@ limit far away, and the closed-form on-axis dipole field.
 
 The dipole model's worst-direction error against the exact field of the paper's magnet
 (D = 76.2 mm, L = 38.1 mm), measured by `test_dipole_error_ballpark`: 30 % at 1 D,
-12 % at 1.5 D, 6.6 % at 2 D, 2.8 % at 3 D (NOTES.md section 3: 30, 12, 7, 3 %).
+12 % at 1.5 D, 6.6 % at 2 D, 2.8 % at 3 D (docs/model.md, 'The external magnet's field').
 """
 
 from __future__ import annotations
@@ -268,7 +268,7 @@ def test_axis_series_switch_is_continuous():
 
 
 # --------------------------------------------------------------------------------------
-# the dipole model's error (documented in hybrid_casadi/field.py and NOTES.md section 3)
+# the dipole model's error (documented in hybrid_casadi/field.py and docs/model.md, 'The external magnet's field')
 # --------------------------------------------------------------------------------------
 def test_dipole_error_ballpark():
     mag = Magnet(position=(0.0, 0.0, 0.0), direction=(0.0, 0.0, 1.0), remanence=BR,

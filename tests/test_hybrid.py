@@ -181,6 +181,6 @@ def test_coupled_on_very_stiff_tube_equals_sequential():
                         float(np.abs(np.asarray(seq["tube_tip"]) - np.asarray(cpl["tube_tip"])).max()))
     print(f"\ncoupled - sequential: soft tube balls {diffs[1.0][0]:.2e} m / tip {diffs[1.0][1]:.2e} m;"
           f" E x 1000: balls {diffs[1000.0][0]:.2e} m / tip {diffs[1000.0][1]:.2e} m")
-    assert diffs[1.0][0] > 1e-4  # the coupling is not small on the soft tube (NOTES 5)
+    assert diffs[1.0][0] > 1e-4  # the coupling is not small on the soft tube (docs/model.md, 'Chain physics')
     assert diffs[1000.0][0] < 2e-3 * diffs[1.0][0] + 1e-8
     assert diffs[1000.0][1] < 2e-3 * diffs[1.0][1] + 1e-8

@@ -1,4 +1,4 @@
-"""Inverse kinematics on the mechanics model (hybrid_casadi/inverse.py, INTERFACE.md `ik`).
+"""Inverse kinematics on the mechanics model (hybrid_casadi/inverse.py, docs/interface.md `ik`).
 
 Goals are made reachable by construction: random inputs (tendon tension, base rotation,
 magnet direction, and for magnet placement the magnet's position) are solved forward, and

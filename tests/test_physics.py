@@ -200,7 +200,7 @@ def test_polarity_flip_is_the_magnet_flip(model):
     print(f"\n(e) {model}: proximal(+y) vs distal(-y): balls {eb:.1e} m, dipoles (negated) {em:.1e};"
           f" proximal vs distal at the same magnet differ by {apart * 1e3:.2f} mm")
     assert eb < 1e-8 and em < 1e-7
-    assert apart > 1e-4  # the branch choice is visible (NOTES 5)
+    assert apart > 1e-4  # the branch choice is visible (docs/model.md, 'Chain physics')
     for r in (prox, dist):
         inside = np.asarray(r["dipoles"])[: 6]
         tang = np.diff(np.asarray(r["balls"])[:6], axis=0)
