@@ -1,5 +1,5 @@
 """Warm-start timing of the hybrid forward statics (sequential and coupled, one NLP each)
-against a fixed-point alternative (tests/test_hybrid.py: shooting tube + chain minimum,
+against a fixed-point alternative (hybrid_casadi/reference/coupled.py: shooting tube + chain minimum,
 iterated), on the paper robot at the default node count (problems/paper.toml).
 
     /tmp/venv/bin/python scripts/bench_hybrid.py [--repeats 12] [--fp-repeats 3]
@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
 
 from hybrid_casadi import load_problem  # noqa: E402
 from hybrid_casadi.nlp import HybridStructure  # noqa: E402
@@ -56,7 +55,7 @@ def bench_model(model, repeats, extra=()):
 
 
 def bench_fixed_point(repeats):
-    from test_hybrid import fixed_point  # the independent coupled reference
+    from hybrid_casadi.reference.coupled import fixed_point  # the independent coupled reference
 
     times, its = [], []
     for i in range(repeats):
@@ -98,7 +97,7 @@ def main(argv=None):
               f" {statistics.median(ipopt) * 1e3:.1f} ms")
     times, its = bench_fixed_point(args.fp_repeats)
     fp_med = statistics.median(times)
-    print(f"\nfixed point (shooting tube + chain minimum, tests/test_hybrid.py), median of"
+    print(f"\nfixed point (shooting tube + chain minimum, hybrid_casadi/reference/coupled.py), median of"
           f" {len(times)}: {fp_med:.2f} s, iterations {its}")
     print(f"ratios: fixed point / coupled NLP warm = {fp_med / med_wall['coupled']:.0f}x;"
           f" coupled / sequential warm = {med_wall['coupled'] / med_wall['sequential']:.2f}x")

@@ -2,7 +2,7 @@
 
 For 20, 40 and 80 nodes: NLP build time on a fresh structure, a cold solve (constant-
 strain start), warm re-solves after +-1 % tension changes (median of many), the same
-tube by the independent shooting reference (tests/reference_shooting.py) and the tip
+tube by the independent shooting reference (hybrid_casadi/reference/shooting.py) and the tip
 difference, and where the warm IPOPT time goes (CasADi function evaluations versus the
 rest: linear algebra and IPOPT's own work).
 
@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import time
 from pathlib import Path
 
@@ -23,14 +22,11 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
-
-from reference_shooting import shoot  # noqa: E402
-
 from hybrid_casadi import load_problem  # noqa: E402
+from hybrid_casadi.reference.shooting import shoot  # noqa: E402
 from hybrid_casadi.statics import solve_forward  # noqa: E402
 
+ROOT = Path(__file__).resolve().parents[1]
 PAPER = str(ROOT / "problems" / "paper.toml")
 TAU = 3.924
 EVAL_KEYS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l", "nlp_grad")

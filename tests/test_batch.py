@@ -18,20 +18,18 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import PROBLEMS, ROOT, run_cli
 
 from hybrid_casadi.batch import load_batch, run_batch
 from hybrid_casadi.validation import ProblemError
 
-ROOT = Path(__file__).resolve().parents[1]
-PROBLEMS = ROOT / "problems"
 EXP24 = PROBLEMS / "experiments_24.toml"
 PAPER = PROBLEMS / "paper.toml"
 L_TUBE, D_BALL = 0.1016, 0.003175
 
 
 def cli(*args, timeout=300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "hybrid_casadi", "batch", *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    return run_cli("batch", *args, timeout=timeout)
 
 
 def read_csv(path) -> list[dict]:

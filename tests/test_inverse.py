@@ -11,20 +11,17 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import PROBLEMS, run_cli
 
 from hybrid_casadi.inverse import ik_result, with_inputs
 from hybrid_casadi.problem import load_problem
 from hybrid_casadi.statics import forward_result
 
-ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / "problems" / "paper.toml"
+PAPER = PROBLEMS / "paper.toml"
 
 POS_TOL = 1e-4  # m
 DIR_TOL = math.radians(0.5)
@@ -157,8 +154,7 @@ def test_unreachable_goal_not_solved(problem, goal, direction):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "hybrid_casadi", "ik", str(PAPER), *args],
-                          capture_output=True, text=True, cwd=ROOT, timeout=300)
+    return run_cli("ik", PAPER, *args)
 
 
 def test_cli_unreachable_exit_3():

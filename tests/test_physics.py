@@ -13,19 +13,17 @@ paper's 24 configurations solve cold in both models. Measured errors are printed
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import magpylib
 import numpy as np
 import pytest
+from helpers import DIRECTIONS, LITERAL, PAPER, TENSIONS, problem
 from scipy.spatial.transform import Rotation
 
 from hybrid_casadi import load_problem
+from hybrid_casadi.reference.chain import ChainRef
 from hybrid_casadi.statics import forward_result
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_chain import DIRECTIONS, LITERAL, PAPER, TENSIONS, ChainRef, problem  # noqa: E402
 
 NO_G = "environment.gravity=[0,0,0]"
 STRAIGHT = "tube.tendons.0.tension=0.0"

@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import PROBLEMS
 
 from hybrid_casadi import params
 from hybrid_casadi.problem import apply_override, load_document, load_problem, parse_override
 from hybrid_casadi.validation import ProblemError
 
-PAPER = Path(__file__).resolve().parents[1] / "problems" / "paper.toml"
+PAPER = PROBLEMS / "paper.toml"
 LITERAL = PAPER.with_name("paper_literal.toml")
 
 

@@ -3,7 +3,7 @@
 * closed forms: the constant-curvature arc of one tendon (with extension), the arc of a
   pure tip moment, the straight compressed tube of two opposite tendons;
 * the Euler elastica (elliptic-integral closed form, cross-checked by ODE shooting);
-* `reference_shooting.shoot`, an independent shooting solver of the same Rucker-Webster
+* `hybrid_casadi.reference.shooting.shoot`, an independent shooting solver of the same Rucker-Webster
   equations (general 3D robot, gravity, point loads, precurvature, base rotation), and
   the order of convergence under node refinement;
 * bad input (a tension that collapses the tube), in process and through the CLI.
@@ -15,12 +15,10 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import PAPER, run_cli
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
@@ -28,14 +26,10 @@ from scipy.special import ellipeinc, ellipkinc
 
 from hybrid_casadi import load_problem
 from hybrid_casadi.params import SolverOptions
+from hybrid_casadi.reference.shooting import shoot
 from hybrid_casadi.rotations import quat_to_rot_np
 from hybrid_casadi.statics import forward_result, solve_forward
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from reference_shooting import shoot  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
-PAPER = str(ROOT / "problems" / "paper.toml")
 TUBE = ["chain.total_balls=0"]
 NO_GRAVITY = ["environment.gravity=[0,0,0]"]
 
@@ -330,10 +324,10 @@ def test_collapsing_tension_fails_with_reason():
 
 
 def _cli(*sets):
-    args = [sys.executable, "-m", "hybrid_casadi", "forward", PAPER, "--json"]
+    args = ["forward", PAPER, "--json"]
     for s in sets:
         args += ["--set", s]
-    return subprocess.run(args, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    return run_cli(*args)
 
 
 def test_cli_collapsing_tension_exits_1():

@@ -20,11 +20,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+from helpers import PROBLEMS
 
 from hybrid_casadi.problem import load_problem
 from hybrid_casadi.validation import ProblemError
 
-PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
 PAPER = tomllib.loads((PROBLEMS / "paper.toml").read_text(encoding="utf-8"))
 HAS_CLOSED_FORM = importlib.util.find_spec("hybrid_casadi.closedform") is not None
 
