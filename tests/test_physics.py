@@ -13,19 +13,17 @@ paper's 24 configurations solve cold in both models. Measured errors are printed
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import magpylib
 import numpy as np
 import pytest
+from helpers import DIRECTIONS, LITERAL, PAPER, TENSIONS, problem
 from scipy.spatial.transform import Rotation
 
 from hybrid_casadi import load_problem
+from hybrid_casadi.reference.chain import ChainRef
 from hybrid_casadi.statics import forward_result
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_chain import DIRECTIONS, LITERAL, PAPER, TENSIONS, ChainRef, problem  # noqa: E402
 
 NO_G = "environment.gravity=[0,0,0]"
 STRAIGHT = "tube.tendons.0.tension=0.0"
@@ -200,7 +198,7 @@ def test_polarity_flip_is_the_magnet_flip(model):
     print(f"\n(e) {model}: proximal(+y) vs distal(-y): balls {eb:.1e} m, dipoles (negated) {em:.1e};"
           f" proximal vs distal at the same magnet differ by {apart * 1e3:.2f} mm")
     assert eb < 1e-8 and em < 1e-7
-    assert apart > 1e-4  # the branch choice is visible (NOTES 5)
+    assert apart > 1e-4  # the branch choice is visible (docs/model.md, 'Chain physics')
     for r in (prox, dist):
         inside = np.asarray(r["dipoles"])[: 6]
         tang = np.diff(np.asarray(r["balls"])[:6], axis=0)
