@@ -156,7 +156,7 @@ def inverse(problem: Problem, goal, direction, model: str = "sequential", *,
         from .closedform import ik_result
 
         return IKResult(ik_result(problem, goal, direction))
-    from .inverse import ik_result
+    from .ik import ik_result
 
     return IKResult(ik_result(problem, goal, direction, model=model, place_magnet=place_magnet, warm=warm))
 

@@ -1,4 +1,4 @@
-"""Benchmark of the mechanics IK (hybrid_casadi/inverse.py) on problems/paper.toml.
+"""Benchmark of the mechanics IK (hybrid_casadi/ik.py) on problems/paper.toml.
 
 Per model (sequential, coupled):
 * build: the first IK call of the structure (NLP construction + first solve), reported apart;
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybrid_casadi.inverse import ik_result, solve_ik, with_inputs
+from hybrid_casadi.ik import ik_result, solve_ik, with_inputs
 from hybrid_casadi.problem import load_problem
 from hybrid_casadi.statics import forward_result
 

@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 from scipy.optimize import brentq  # noqa: E402
 
 from hybrid_casadi import closedform as cf  # noqa: E402
-from hybrid_casadi.inverse import ik_result  # noqa: E402
+from hybrid_casadi.ik import ik_result  # noqa: E402
 from hybrid_casadi.plots import _draw_view  # noqa: E402
 from hybrid_casadi.problem import load_problem  # noqa: E402
 
@@ -273,7 +273,7 @@ def main(argv=None):
     ap.add_argument("--z", type=float, default=0.095,
                     help="target z (m); default 95 mm, 2.4 mm inside the tube's tip surface")
     ap.add_argument("--plot-only", action="store_true", help="re-plot from results.json")
-    ap.add_argument("--starts", type=int, default=1, help="cold IK starts per goal (see inverse.START_VARIANTS)")
+    ap.add_argument("--starts", type=int, default=1, help="cold IK starts per goal (see ik.START_VARIANTS)")
     args = ap.parse_args(argv)
     global STARTS
     STARTS = max(1, args.starts)

@@ -134,3 +134,17 @@ def test_scripts_use_the_facade_not_the_internals_for_dispatch():
     assert "statics import forward_result" not in src and "closedform import forward_result" not in src
     p = replace(hc.load_problem(PAPER), name="x")
     assert hc.forward(p, model="closed-form").model == "closed-form"
+
+
+def test_facade_names_are_not_shadowed_by_submodules():
+    """Importing every submodule (as the CLI and the doctests do) leaves `hc.inverse`,
+    `hc.forward`, ... the API functions: no submodule carries a facade name."""
+    import importlib
+    import pkgutil
+    import types
+
+    for m in pkgutil.walk_packages(hc.__path__, "hybrid_casadi."):
+        if not m.name.endswith("__main__"):
+            importlib.import_module(m.name)
+    shadowed = [n for n in hc.__all__ if isinstance(getattr(hc, n), types.ModuleType)]
+    assert not shadowed

@@ -1,4 +1,4 @@
-"""Inverse kinematics on the mechanics model (hybrid_casadi/inverse.py, docs/interface.md `ik`).
+"""Inverse kinematics on the mechanics model (hybrid_casadi/ik.py, docs/interface.md `ik`).
 
 Goals are made reachable by construction: random inputs (tendon tension, base rotation,
 magnet direction, and for magnet placement the magnet's position) are solved forward, and
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from helpers import PROBLEMS, run_cli
 
-from hybrid_casadi.inverse import ik_result, with_inputs
+from hybrid_casadi.ik import ik_result, with_inputs
 from hybrid_casadi.problem import load_problem
 from hybrid_casadi.statics import forward_result
 
