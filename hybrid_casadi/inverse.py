@@ -303,7 +303,7 @@ def _initial_point(ikm: IKModel, problem, goal, goal_dir, model, variant: int = 
     if variant == 3:
         mdir = -mdir
     start = with_inputs(problem, guess["tensions"], guess["phi"], mdir)
-    fm, rep, p, _ = solve_forward(start, model)
+    fm, rep, p, _ = solve_forward(start, model, refine=False)  # the IK NLP keeps this grid
     values = fm.var.unpack(rep.x)
     values["ik_tension"] = guess["tensions"]
     values["ik_phi"] = [guess["phi"]]

@@ -168,6 +168,7 @@ class SolverOptions:
     max_iterations: int = 500
     starts: int = 1
     print_level: int = 0
+    discretisation_tolerance: float = 1e-6  # m, tip error estimate (docs/accuracy.md)
 
 
 @dataclass(frozen=True)

@@ -3,12 +3,15 @@ and turn the solution into the INTERFACE.md `forward` object."""
 
 from __future__ import annotations
 
+import math
 import time
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
+from .accuracy import tip_error_estimate
 from .nlp import HybridStructure, Mechanics, chain_parameters, structure_for
 from .packing import Pack
 from .params import Problem
@@ -18,6 +21,8 @@ from .stability import reduced_hessian_min_eig, to_scipy
 from .tube import constant_strain_guess, tube_parameters
 
 _CACHE: dict = {}
+# the largest interval count automatic refinement doubles solver.nodes to (docs/accuracy.md)
+MAX_REFINED_NODES = 320
 # the chain pre-solve converges most reliably with a monotone barrier from mu = 1e-3
 # (measured over the paper's cases: 22-38 iterations, against up to 419 adaptive)
 _CHAIN_IPOPT = {"ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-3}
@@ -274,8 +279,57 @@ def chain_guess(problem: Problem, fm: ForwardModel, tube_x: np.ndarray, p: np.nd
 
 # ---------------------------------------------------------------------- solving
 def solve_forward(problem: Problem, model: str = "sequential", starts: int | None = None,
-                  warm: bool = False, seed: int = 0) -> tuple[ForwardModel, SolveReport, np.ndarray, np.ndarray]:
-    """Solve forward statics; returns (model, report, parameter vector, node arc lengths)."""
+                  warm: bool = False, seed: int = 0,
+                  refine: bool = True) -> tuple[ForwardModel, SolveReport, np.ndarray, np.ndarray]:
+    """Solve forward statics; returns (model, report, parameter vector, node arc lengths).
+
+    Every solve carries its discretisation error estimate (`discretisation_error`, m, the
+    estimated tube-tip position error, docs/accuracy.md) as ``report.discretisation_error``
+    and its interval count as ``report.nodes``. With `refine`, a successful solve whose
+    estimate exceeds ``solver.discretisation_tolerance`` is repeated on twice the intervals
+    (a new grid, started as a first solve of that grid would be: cold, or warm from that
+    grid's own last solution) on ``nodes * 2**k`` intervals, k >= 1 predicted from the
+    order-4 convergence (`refinement_doublings`), up to ``MAX_REFINED_NODES`` (or
+    ``solver.nodes`` if larger); the returned tuple belongs to the last grid solved.
+    """
+    tol = problem.solver.discretisation_tolerance
+    bound = max(MAX_REFINED_NODES, problem.solver.nodes)
+    current = problem
+    while True:
+        fm, rep, p, nodes_s = _solve_on_grid(current, model, starts, warm, seed)
+        rep.discretisation_error = discretisation_error(fm, rep.x, p, nodes_s)
+        rep.nodes = current.solver.nodes
+        nodes = current.solver.nodes
+        if not refine or not rep.success or rep.discretisation_error <= tol or 2 * nodes > bound:
+            return fm, rep, p, nodes_s
+        k = refinement_doublings(rep.discretisation_error, tol)
+        while k > 1 and nodes * 2**k > bound:
+            k -= 1
+        current = replace(current, solver=replace(current.solver, nodes=nodes * 2**k))
+
+
+def refinement_doublings(estimate: float, tolerance: float) -> int:
+    """How many times to double the intervals so that an order-4 error estimate falls below
+    the tolerance with a 20 % margin: the smallest k >= 1 with estimate / 16^k <= tolerance / 1.2^4.
+    One doubling when the estimate is not finite."""
+    if not math.isfinite(estimate):
+        return 1
+    return max(1, math.ceil(math.log2(1.2 * (estimate / tolerance) ** 0.25)))
+
+
+def discretisation_error(fm: ForwardModel, x, p, nodes_s) -> float:
+    """Estimated tube-tip position error (m) of the collocated solution x (docs/accuracy.md):
+    each interval re-integrated from its solved node state with its solved strains, the
+    defects carried to the tip (`hybrid_casadi.accuracy.tip_error_estimate`)."""
+    out = fm.evaluate(x, p)
+    w = np.asarray(x, float)[fm.var.slice("tube_W")].reshape(-1, 6).T
+    length = float(np.asarray(p)[fm.par.slice("tube_length")][0])
+    return tip_error_estimate(out["node_p"], out["node_q"], w, nodes_s, length)
+
+
+def _solve_on_grid(problem: Problem, model: str, starts: int | None, warm: bool,
+                   seed: int) -> tuple[ForwardModel, SolveReport, np.ndarray, np.ndarray]:
+    """One forward solve on the grid of ``problem.solver.nodes`` intervals (no refinement)."""
     model_eff = model if problem.has_chain else "tube"
     structure, nodes_s = structure_for(problem, model_eff)
     opts = problem.solver
@@ -380,6 +434,23 @@ def forward_result(problem: Problem, model: str = "sequential", starts: int | No
     return result_object(problem, model, fm, rep, p, nodes_s, seconds)
 
 
+def _accuracy(problem: Problem, fm: ForwardModel, rep: SolveReport, p, nodes_s) -> tuple[dict, str | None]:
+    """The solver fields of the discretisation check and, when the estimate exceeds
+    ``solver.discretisation_tolerance``, the reason for status ``inaccurate``
+    (docs/accuracy.md). Solves that did not go through `solve_forward` are estimated here."""
+    est = getattr(rep, "discretisation_error", None)
+    if est is None:
+        est = rep.discretisation_error = discretisation_error(fm, rep.x, p, nodes_s)
+    nodes = len(nodes_s) - 1
+    tol = problem.solver.discretisation_tolerance
+    fields = {"discretisation_error": float(est), "discretisation_tolerance": float(tol), "nodes": int(nodes)}
+    if est <= tol:
+        return fields, None
+    bound = max(MAX_REFINED_NODES, problem.solver.nodes)
+    return fields, (f"discretisation error estimate {est:.2e} m > solver.discretisation_tolerance "
+                    f"{tol:.1e} m at {nodes} intervals (automatic refinement stops at {bound})")
+
+
 def result_object(problem, model, fm, rep, p, nodes_s, seconds) -> dict:
     out = fm.evaluate(rep.x, p)
     node_p, node_q = out["node_p"], out["node_q"]
@@ -394,9 +465,10 @@ def result_object(problem, model, fm, rep, p, nodes_s, seconds) -> dict:
         reasons.append("the tube collapsed axially (stretch v3 <= 0): the load is beyond its strength")
     if rep.max_violation > 1e-6:
         reasons.append(f"constraint violation {rep.max_violation:.2e} too large")
+    accuracy, inaccurate = _accuracy(problem, fm, rep, p, nodes_s)
     result = {
         "model": model if problem.has_chain else model,
-        "status": "failed" if reasons else "solved",
+        "status": "failed" if reasons else ("inaccurate" if inaccurate else "solved"),
         "tube_tip": node_p[:, -1].tolist(),
         "tube_tip_rotation": R_tip.tolist(),
         "centerline": [[float(s), *node_p[:, j].tolist()] for j, s in enumerate(nodes_s)],
@@ -413,11 +485,11 @@ def result_object(problem, model, fm, rep, p, nodes_s, seconds) -> dict:
         "solver": rep.as_dict() | {"seconds": float(seconds), "ipopt_seconds": float(rep.seconds),
                                    "chain_presolve_iterations": int(getattr(rep, "presolve_iterations", 0)),
                                    "orthonormality_error": orth_err,
-                                   "quaternion_norm_error": qnorm_err},
+                                   "quaternion_norm_error": qnorm_err} | accuracy,
         "units": {"length": "m", "energy": "J", "force": "N", "time": "s"},
     }
-    if reasons:
-        result["reason"] = "; ".join(reasons)
+    if reasons or inaccurate:
+        result["reason"] = "; ".join(reasons or [inaccurate])
     if "balls" in out:
         balls, dip = out["balls"], out["dipoles"]
         dip = dip / np.linalg.norm(dip, axis=0, keepdims=True)

@@ -93,6 +93,7 @@ SOLVER = {
     "max_iterations": Key("int", False, positive),
     "starts": Key("int", False, positive),
     "print_level": Key("int", False, non_negative),
+    "discretisation_tolerance": Key("float", False, positive),  # m (docs/accuracy.md)
 }
 IK = {
     "max_tension": Key("float", False, positive),
