@@ -1,6 +1,6 @@
 """Command line: `hybrid-casadi forward|ik|batch|workspace` (contract in INTERFACE.md).
 
-Exit status: 0 done; 1 the solver failed (the JSON still says so); 2 bad input
+Exit status: 0 done; 1 the solver failed or is inaccurate (the JSON says so); 2 bad input
 (one line on stderr, no traceback); 3 the goal is unreachable.
 """
 

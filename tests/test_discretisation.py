@@ -6,7 +6,7 @@ shooting solver `reference_shooting.shoot`) minus the tip on the grid tested; at
 intervals the order-4 method is 4^4-8^4 times more accurate than on 10-40, far below the
 factor-10 band checked. Cases: the paper's tube alone (gravity on), precurvature 0 to
 1000 1/m, tendon tensions up to 3x the paper's 13.734 N, point forces and a dead moment,
-and (slow) the sequential and coupled hybrid models. Measured numbers are printed
+and the sequential and coupled hybrid models. Measured numbers are printed
 (`pytest -s`); docs/accuracy.md tabulates them.
 """
 
@@ -181,7 +181,6 @@ def test_tolerance_key_is_validated():
 
 
 # --------------------------------------------------------------------------- hybrid models
-@pytest.mark.slow
 @pytest.mark.parametrize("model", ["sequential", "coupled"])
 def test_estimate_in_the_hybrid_models(model):
     """The chain on the tube (3x tension, 8 extended balls, precurvature 60 1/m): the tube-tip
