@@ -443,12 +443,15 @@ def _accuracy(problem: Problem, fm: ForwardModel, rep: SolveReport, p, nodes_s) 
         est = rep.discretisation_error = discretisation_error(fm, rep.x, p, nodes_s)
     nodes = len(nodes_s) - 1
     tol = problem.solver.discretisation_tolerance
-    fields = {"discretisation_error": float(est), "discretisation_tolerance": float(tol), "nodes": int(nodes)}
+    fields = {"discretisation_error": float(est) if math.isfinite(est) else None,  # null: not finite
+              "discretisation_tolerance": float(tol), "nodes": int(nodes)}
     if est <= tol:
         return fields, None
     bound = max(MAX_REFINED_NODES, problem.solver.nodes)
+    why = (f"automatic refinement stops at {bound}" if 2 * nodes > bound
+           else "this solve is not refined: raise solver.nodes")
     return fields, (f"discretisation error estimate {est:.2e} m > solver.discretisation_tolerance "
-                    f"{tol:.1e} m at {nodes} intervals (automatic refinement stops at {bound})")
+                    f"{tol:.1e} m at {nodes} intervals ({why})")
 
 
 def result_object(problem, model, fm, rep, p, nodes_s, seconds) -> dict:
