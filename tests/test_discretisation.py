@@ -2,7 +2,7 @@
 true tip error, and the automatic grid refinement of `statics.solve_forward`.
 
 True error: the tip of the same problem solved on 160 intervals (or by the independent
-shooting solver `reference_shooting.shoot`) minus the tip on the grid tested; at 160
+shooting solver `hybrid_casadi.reference.shooting.shoot`) minus the tip on the grid tested; at 160
 intervals the order-4 method is 4^4-8^4 times more accurate than on 10-40, far below the
 factor-10 band checked. Cases: the paper's tube alone (gravity on), precurvature 0 to
 1000 1/m, tendon tensions up to 3x the paper's 13.734 N, point forces and a dead moment,
@@ -12,7 +12,6 @@ and the sequential and coupled hybrid models. Measured numbers are printed
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
@@ -21,11 +20,9 @@ import pytest
 
 from hybrid_casadi import cli, load_problem, statics
 from hybrid_casadi.accuracy import tip_error_estimate
+from hybrid_casadi.reference.shooting import shoot  # noqa: E402
 from hybrid_casadi.statics import discretisation_error, forward_result, solve_forward
 from hybrid_casadi.validation import ProblemError
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from reference_shooting import shoot  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = str(ROOT / "problems" / "paper.toml")
