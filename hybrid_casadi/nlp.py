@@ -13,13 +13,24 @@ models differ only in how they are put together:
                    own equilibrium as constraints: the chain cannot load it), chain
                    constraints, inside balls fixed on the tube (paper eq. 7)
 
-Chain geometry (NOTES 4): the N - n inside balls sit on the centreline at
-s = L - k d (k = 0 is the tip), listed proximal first; the n extended balls follow,
-each touching the previous one. Coupled: each inside ball may slide along the lumen
-(P = p(s_k) + d xi_k t(s_k)); consecutive balls touch; the pusher wire, of fixed
-length, holds the proximal ball: int_0^{s_p} |v| ds + d xi_p = s_p, whose multiplier
-is the wire's axial force. Non-adjacent balls never interpenetrate; extended balls
-stay clear of the tube's body.
+Chain geometry (docs/model.md, 'Ball numbering and the tube-tip proxy'): the N - n
+inside balls sit on the centreline at s = L - k d (k = 0 is the tip), listed proximal
+first; the n extended balls follow, each touching the previous one. Coupled: each inside
+ball may slide along the lumen (P = p(s_k) + d xi_k t(s_k), s_k on a node); consecutive
+balls touch. The pusher (docs/model.md, 'The pusher wire convention'), one equality row
+whose multiplier is the wire's axial force (positive when it pulls):
+
+* ``fixed_wire``: the wire keeps its unloaded length s_p and holds the proximal ball,
+  int_0^{s_p} |v| ds + d xi_p = s_p; the wire acts on the tube as a zero-offset tendon.
+  An axially compressed tube then pushes the column out of the tip.
+* ``tip`` (default): the operator feeds the wire until the most distal inside ball's
+  centre is at the tube tip in the loaded state, xi_{N-n-1} = 0 (its node is s = L). The
+  wire's length, int_0^{s_p} |v| ds + d xi_p, is a result. The row's multiplier is the
+  axial force that holds the column at the tip; it reacts on the tube at the tip rather
+  than along the lumen, which changes the tube's axial force (not its bending moment) by
+  that force: a tip shift of about T L / (E A), micrometres here.
+
+Non-adjacent balls never interpenetrate; extended balls stay clear of the tube's body.
 """
 
 from __future__ import annotations
@@ -35,6 +46,7 @@ from .params import Problem
 from .tube import TubeCollocation, TubeStructure, make_grid
 
 MODELS = ("tube", "sequential", "coupled")
+PUSHERS = ("tip", "fixed_wire")
 
 
 @dataclass(frozen=True)
@@ -48,6 +60,7 @@ class HybridStructure:
     ball_nodes: tuple[int, ...] = ()
     clearance_nodes: tuple[int, ...] = ()
     field: str = "dipole"
+    pusher: str = "tip"  # coupled only (the sequential model has no wire): see `PUSHERS`
 
     @property
     def inside_balls(self) -> int:
@@ -81,8 +94,9 @@ def structure_for(problem: Problem, model: str) -> tuple[HybridStructure, np.nda
         if L - reach <= nodes_s[j] <= L - 0.5 * (od + c.ball_diameter)
     ) if c.extended_balls else ()
     field = problem.magnet.field if problem.magnet else "dipole"
+    pusher = c.pusher if model == "coupled" else HybridStructure.pusher
     return HybridStructure(ts, model, c.total_balls, c.extended_balls, ball_nodes, clearance,
-                           field), nodes_s
+                           field, pusher), nodes_s
 
 
 def external_field_function(model: str, position, direction, moment, remanence, diameter, length):
@@ -115,7 +129,8 @@ class Mechanics:
         self.positions: list = []
         self.dipoles: list = []
         self.energy_chain_parts: dict = {}
-        self.wire_index = None
+        self.wire_index = None  # the pusher's row in `eq` (its multiplier: the wire's force)
+        self.wire_length = None  # int_0^{s_p} |v| ds + d xi_p, m (coupled, inside balls)
         L = tube.L
         if st.model == "tube" or st.total_balls == 0:
             self.energy_chain = 0
@@ -149,10 +164,14 @@ class Mechanics:
             for k in range(n_in - 1):
                 r = P[k + 1] - P[k]
                 self.eq.append(ca.dot(r, r) / d**2 - 1)
-            s_p = ca.sum1(tube.h[: st.ball_nodes[0]]) * L if st.ball_nodes[0] else 0
-            wire = tube.arc_length_integral_of_stretch(st.ball_nodes[0]) + d * xi[0] - s_p
+            self.wire_length = tube.arc_length_integral_of_stretch(st.ball_nodes[0]) + d * xi[0]
             self.wire_index = len(self.eq)
-            self.eq.append(wire / d)
+            if st.pusher == "fixed_wire":  # the unloaded length s_p (a parameter)
+                self.eq.append((self.wire_length - par.add("wire_length", 1)) / d)
+            elif st.pusher == "tip":  # the distal inside ball's centre at the tip node
+                self.eq.append(xi[n_in - 1])
+            else:
+                raise ValueError(f"pusher {st.pusher!r} is not one of {PUSHERS}")
         tip = tube.node_position(st.tube.intervals)
         tangent = tube.node_tangent(st.tube.intervals)
         for j in range(n_ext):
@@ -205,9 +224,14 @@ class Mechanics:
 
 
 def chain_parameters(problem: Problem) -> dict:
-    """Numeric values of the chain and magnet parameter blocks."""
+    """Numeric values of the chain and magnet parameter blocks.
+
+    ``wire_length`` (m, used by ``fixed_wire`` only) is the unloaded arc length of the
+    proximal inside ball's station, s_p = L - (N - n - 1) d.
+    """
     c, m = problem.chain, problem.magnet
     return {
+        "wire_length": problem.tube.length - (c.inside_balls - 1) * c.ball_diameter,
         "ball_diameter": c.ball_diameter,
         "ball_moment": c.dipole_moment,
         "ball_mass": c.ball_mass,

@@ -115,6 +115,7 @@ class Chain:
     total_balls: int
     extended_balls: int
     polarity: str = "distal"
+    pusher: str = "tip"  # "tip" | "fixed_wire": the pusher wire convention (coupled model, `nlp`)
 
     @property
     def inside_balls(self) -> int:

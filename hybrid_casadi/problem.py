@@ -123,6 +123,7 @@ def build_problem(doc: dict, source: str = "<memory>") -> Problem:
             total_balls=int(c["total_balls"]),
             extended_balls=int(c["extended_balls"]),
             polarity=c.get("polarity", "distal"),
+            pusher=c.get("pusher", "tip"),
         )
     magnet = None
     if "magnet" in doc:

@@ -77,6 +77,8 @@ class ForwardModel:
             outs["field_tip"] = mech.field_at_tip
             for k, v in mech.energy_chain_parts.items():
                 outs[k] = v
+        if mech.wire_length is not None:
+            outs["wire_length"] = mech.wire_length
         self.output_names = list(outs)
         self.outputs = ca.Function("outputs", [x, p], list(outs.values()))
         self._stability = None
@@ -445,6 +447,7 @@ def result_object(problem, model, fm, rep, p, nodes_s, seconds) -> dict:
             row = fm.eq_rows.start + fm.mech.wire_index
             e_ref = problem.tube.bending_stiffness / problem.tube.length
             result["wire_tension"] = float(rep.lam_g[row] * e_ref / c.ball_diameter)
+    _pusher_and_clearance(problem, fm, out, nodes_s, result)
     result["energy"]["total"] = float(sum(v for k, v in result["energy"].items()
                                           if k in ("elastic", "tendon", "gravitational", "loads", "magnetic")))
     if rep.success:
@@ -453,3 +456,36 @@ def result_object(problem, model, fm, rep, p, nodes_s, seconds) -> dict:
         result["stable"] = bool(rep.stable)
         result["solver"]["reduced_hessian_min_eigenvalue"] = float(rep.min_eig)
     return result
+
+
+def _pusher_and_clearance(problem: Problem, fm: ForwardModel, out: dict, nodes_s, result: dict) -> None:
+    """Add `wire_length`, `protrusion` and `magnet_clearance` (m) to a forward result.
+
+    `protrusion`: how far the most distal inside ball's centre lies beyond the tube tip
+    along the tip tangent (0 in the sequential model and with pusher "tip"); `wire_length`:
+    the pusher wire's length along the loaded centreline to the proximal inside ball's
+    centre (coupled only). Null where the model has no such thing. `magnet_clearance`: the
+    least signed distance from the magnet's cylinder to the robot (`geometry`); an overlap
+    (negative) fails the result, naming its depth and the body.
+    """
+    from .geometry import magnet_clearance
+
+    node_p, node_q = out["node_p"], out["node_q"]
+    tangents = quat_to_rot_np(node_q.T)[:, :, 2]
+    result["wire_length"] = float(out["wire_length"]) if "wire_length" in out else None
+    result["protrusion"] = None
+    c = problem.chain
+    balls = out["balls"].T if "balls" in out else None
+    if balls is not None and c.inside_balls:
+        result["protrusion"] = float((balls[c.inside_balls - 1] - node_p[:, -1]) @ tangents[-1])
+    result["magnet_clearance"] = None
+    if problem.magnet is None:
+        return
+    cl = magnet_clearance(problem.magnet, nodes_s, node_p.T, tangents, problem.tube.outer_diameter,
+                          balls, c.ball_diameter if balls is not None else 0.0)
+    result["magnet_clearance"] = cl.distance
+    if cl.distance < 0.0:
+        text = (f"the external magnet overlaps the robot by {-cl.distance * 1e3:.3f} mm "
+                f"({cl.where()})")
+        result["status"] = "failed"
+        result["reason"] = f"{result['reason']}; {text}" if result.get("reason") else text

@@ -72,6 +72,7 @@ CHAIN = {
     "total_balls": Key("int", True, non_negative),
     "extended_balls": Key("int", True, non_negative),
     "polarity": Key("str", False, None, ("distal", "proximal")),
+    "pusher": Key("str", False, None, ("tip", "fixed_wire")),
 }
 MAGNET = {
     "position": Key("vec3", True),

@@ -7,7 +7,8 @@ from each body's equilibrium, not from the package's KKT system):
 * inside ball k (proximal first) sits in a frictionless lumen at P_k = p(s_k) + d xi_k t(s_k),
   s_k = L - (n_in - 1 - k) d, t = R e3 (the ball slides along the tangent line of its station);
 * consecutive balls touch: |P_k - P_{k-1}| = d fixes xi_k given xi_{k-1};
-* the pusher wire has the fixed length s_0 and holds ball 0: int_0^{s_0} |p'| ds + d xi_0 = s_0;
+* the pusher wire has the fixed length s_0 and holds ball 0: int_0^{s_0} |p'| ds + d xi_0 = s_0
+  (`chain.pusher = "fixed_wire"`; the "tip" convention is checked in `test_pusher`);
 * f_i = -dU/dP_i (magnetic + gravity, U the independent energy of `test_chain`) is the
   force on ball i; the extended chain (free, rigid links, in equilibrium with the inside
   balls held) pushes the distal inside ball with the sum F_X of the forces on its balls;
@@ -164,7 +165,7 @@ FIXED_POINT_CASES = [
 @pytest.mark.parametrize("path,tension,extended,direction", FIXED_POINT_CASES)
 def test_coupled_matches_fixed_point(path, tension, extended, direction):
     """Stiff (literal) and soft (paper) tubes: the coupled NLP equals the fixed point."""
-    prob = problem(path, tension, extended, direction, nodes=40)
+    prob = problem(path, tension, extended, direction, "chain.pusher=fixed_wire", nodes=40)
     compare(prob, f"{'literal' if path == LITERAL else 'paper'} {tension} N, {extended} ext, {direction}")
 
 
