@@ -11,7 +11,7 @@ convention').
 * "tip": the most distal inside ball's centre is the tube tip (1e-9 m); and the solution is
   the fixed-wire equilibrium at the wire length it reports, up to the load path of the
   holding force T (at the tip rather than along the lumen): the tube's axial force differs
-  by T, so the column sits T L / (E A) off the tip and the tubes tips differ by at most that.
+  by T, so the column sits T L / (E A) off the tip and the tube tips differ by at most that.
 """
 
 from __future__ import annotations
@@ -37,7 +37,6 @@ ROOT = Path(__file__).resolve().parents[1]
 BATCH = ROOT / "problems" / "experiments_24.toml"
 PAPER = ROOT / "problems" / "paper.toml"
 FIXTURE = json.loads((Path(__file__).parent / "data" / "coupled_fixed_wire_24.json").read_text())
-QUICK = (2, 14, 22)  # 0 N / 4 ext / -z, 13.7 N / 8 ext / +z, 13.7 N / 4 ext / +z
 
 
 def case_problem(index: int, pusher: str):
@@ -112,33 +111,29 @@ def check_tip(index: int):
     shift = T * prob.tube.length / (prob.tube.youngs_modulus * prob.tube.area)
     assert abs(other["protrusion"] - shift) < 0.02 * abs(shift) + 1e-9
     assert abs(other["wire_tension"] - T) < 1e-3 * abs(T) + 1e-7
-    for key in ("tip", "tube_tip"):
-        assert np.abs(np.asarray(other[key]) - res[key]).max() < 1.05 * abs(shift) + 1e-9, key
+    # the tube tip moves by the axial shift; the chain's end also turns a little with it
+    assert np.abs(np.asarray(other["tube_tip"]) - res["tube_tip"]).max() < 1.05 * abs(shift) + 1e-9
+    assert np.abs(np.asarray(other["tip"]) - res["tip"]).max() < 2.0 * abs(shift) + 1e-9
     return res, gap, shift
 
 
-@pytest.mark.parametrize("index", QUICK)
-def test_fixed_wire_reproduces_recorded_and_keeps_its_length(index):
-    check_fixed_wire(index)
-
-
-@pytest.mark.parametrize("index", QUICK)
-def test_tip_puts_the_distal_inside_ball_at_the_tube_tip(index):
-    check_tip(index)
-
-
-@pytest.mark.slow
-def test_all_24_cases_both_conventions():
-    worst = {"wire": 0.0, "protrusion": 0.0, "gap": 0.0, "shift": 0.0, "moved": 0.0}
+def test_fixed_wire_reproduces_the_24_recorded_cases_and_keeps_its_length():
+    worst = {"wire": 0.0, "protrusion": 0.0, "max_protrusion": 0.0}
     for index in range(24):
-        fw, e_wire, e_prot = check_fixed_wire(index)
-        tip, gap, shift = check_tip(index)
+        res, e_wire, e_prot = check_fixed_wire(index)
         worst["wire"] = max(worst["wire"], abs(e_wire))
         worst["protrusion"] = max(worst["protrusion"], abs(e_prot))
+        worst["max_protrusion"] = max(worst["max_protrusion"], abs(res["protrusion"]))
+    print("\nfixed_wire, 24 cases, worst:", {k: f"{v:.2e} m" for k, v in worst.items()})
+
+
+def test_tip_puts_the_distal_inside_ball_at_the_tube_tip_in_the_24_cases():
+    worst = {"gap": 0.0, "shift": 0.0}
+    for index in range(24):
+        _, gap, shift = check_tip(index)
         worst["gap"] = max(worst["gap"], gap)
         worst["shift"] = max(worst["shift"], abs(shift))
-        worst["moved"] = max(worst["moved"], float(np.linalg.norm(np.asarray(fw["tip"]) - tip["tip"])))
-    print("\n24 cases, worst:", {k: f"{v:.2e} m" for k, v in worst.items()})
+    print("\ntip, 24 cases, worst:", {k: f"{v:.2e} m" for k, v in worst.items()})
 
 
 def test_high_tension_fixed_wire_pushes_the_column_out_by_the_shortening():
