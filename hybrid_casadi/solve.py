@@ -69,16 +69,32 @@ class CompiledNLP:
                      "hess_lag": self.solver.get_function("nlp_hess_l")})
         # forward statics: a warm start that needs more than WARM_MAX_ITER iterations has failed
         # and the callers fall back to a cold start (None keeps the cold solver's limit)
-        if warm_max_iter is not None:
-            warm["ipopt.max_iter"] = min(int(options.get("ipopt.max_iter", 500)), warm_max_iter)
         warm.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                      "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-7,
                      "ipopt.warm_start_slack_bound_push": 1e-9})
+        self._nlp, self._warm_options = nlp, dict(warm)  # for the uncapped warm solver (lazy)
+        self._uncapped = None
+        if warm_max_iter is not None:
+            warm["ipopt.max_iter"] = min(int(options.get("ipopt.max_iter", 500)), warm_max_iter)
+        else:
+            self._uncapped = "warm"
         self.warm_solver = ca.nlpsol("solver_warm", "ipopt", nlp, warm)
         self.g_function = ca.Function("g", [x, p], [g])
         self.build_seconds = time.perf_counter() - t0
 
-    def solve(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None) -> SolveReport:
+    def _uncapped_warm_solver(self):
+        """The warm-start solver with the cold solver's iteration limit (built on first use;
+        it shares the derivative functions)."""
+        if self._uncapped == "warm":
+            return self.warm_solver
+        if self._uncapped is None:
+            self._uncapped = ca.nlpsol("solver_warm_full", "ipopt", self._nlp, self._warm_options)
+        return self._uncapped
+
+    def solve(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None, capped: bool = True) -> SolveReport:
+        """Solve from ``x0``; with multipliers ``lam_g0`` (and ``lam_x0``) a warm start, which
+        stops after `WARM_MAX_ITER` iterations unless ``capped=False`` (a start that is part of
+        a cold solve sequence, e.g. after a pre-solve, keeps the full limit)."""
         args = {"x0": x0, "p": p, "lbg": self.lbg, "ubg": self.ubg}
         if lbx is not None:
             args["lbx"], args["ubx"] = lbx, ubx
@@ -86,7 +102,7 @@ class CompiledNLP:
         if lam_g0 is not None:
             args["lam_g0"] = lam_g0
             args["lam_x0"] = lam_x0 if lam_x0 is not None else np.zeros(self.nx)
-            solver = self.warm_solver
+            solver = self.warm_solver if capped else self._uncapped_warm_solver()
         t0 = time.perf_counter()
         sol = solver(**args)
         seconds = time.perf_counter() - t0

@@ -385,7 +385,7 @@ def _solve_on_grid(problem: Problem, model: str, starts: int | None, warm: bool,
             values["tube_lam"] = tube_rep.lam_g
         x0 = fm.var.pack(values)
         x0, lam_g0 = fm.presolve_chain(x0, p, tube_rep.lam_g)
-        rep = fm.nlp.solve(x0, p, lam_g0=lam_g0)
+        rep = fm.nlp.solve(x0, p, lam_g0=lam_g0, capped=False)  # part of the cold sequence
         rep.presolve_iterations = fm.presolve_iterations
         if not rep.success or fm.folded(rep.x, p):
             # the pre-solved start failed or folded the chain into a non-adjacent contact:

@@ -29,10 +29,10 @@ def _counting():
     counts = {"iterations": 0, "capped": 0, "warm": 0}
     original = solve.CompiledNLP.solve
 
-    def counted(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None):
-        rep = original(self, x0, p, lbx, ubx, lam_g0, lam_x0)
+    def counted(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None, capped=True):
+        rep = original(self, x0, p, lbx, ubx, lam_g0, lam_x0, capped)
         counts["iterations"] += rep.iterations
-        if lam_g0 is not None:
+        if lam_g0 is not None and capped:
             counts["warm"] += 1
             counts["capped"] += rep.status == "Maximum_Iterations_Exceeded"
         return rep

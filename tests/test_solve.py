@@ -18,9 +18,9 @@ def test_failed_warm_start_costs_at_most_the_cap_then_falls_back(monkeypatch):
     calls = []
     original = solve.CompiledNLP.solve
 
-    def recording(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None):
-        rep = original(self, x0, p, lbx, ubx, lam_g0, lam_x0)
-        calls.append((lam_g0 is not None, rep.iterations, rep.success))
+    def recording(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None, capped=True):
+        rep = original(self, x0, p, lbx, ubx, lam_g0, lam_x0, capped)
+        calls.append((lam_g0 is not None and capped, rep.iterations, rep.success))
         return rep
 
     base = hc.load_problem(PAPER, {"tube.tendons.0.tension": 13.734, "magnet.direction": [0, 0, 1]})
