@@ -4,7 +4,51 @@ The schema below lists each table, its keys, their kinds and their admissible
 values. `validate_document` walks a parsed TOML document and raises
 `ProblemError` (one line: file, dotted key, what is wrong) on the first problem;
 `check_consistency` then checks relations between keys (inner >= outer diameter,
-balls wider than the lumen, a magnet inside the robot, ...).
+balls wider than the lumen, a magnet inside the robot, enough collocation intervals
+for the breakpoints, ...).
+
+Bounds on magnitudes (`LIMITS`, SI units). A value outside is refused at validation
+with the bound in the message: these are far beyond any catheter-scale robot, and they
+keep the closed-form and mechanics models away from overflow, division by zero and
+runs of minutes and gigabytes.
+
+===============================================  ===================  ==========
+key                                              admissible           unit
+===============================================  ===================  ==========
+tube.length                                      1e-6 .. 10           m
+tube.outer_diameter, tube.inner_diameter         1e-6 .. 1 (ID >= 0)  m
+tube.youngs_modulus, tube.shear_modulus          1 .. 1e13            Pa
+tube.density                                     0 .. 1e5             kg/m^3
+tube.precurvature (each component)               |u| <= 1e4           1/m
+tube.base_position, magnet.position (each)       |x| <= 100           m
+tube.base_rotation, tube.tendons.*.angle         |a| <= 1000          rad
+tube.tendons.*.offset                            0 .. 1               m
+tube.tendons.*.tension, ik.max_tension           0 .. 1e5             N
+tube.tendons (count)                             <= 16
+chain.ball_diameter                              1e-6 .. 1            m
+chain.ball_mass                                  0 .. 10              kg
+chain.remanence, magnet.remanence                0 .. 10              T
+chain.total_balls (extended_balls <= total)      0 .. 100
+magnet.diameter, magnet.length                   1e-6 .. 10           m
+environment.gravity (each component)             |g| <= 1e4           m/s^2
+loads (count)                                    <= 100
+loads.*.force (each component)                   |F| <= 1e5           N
+loads.*.moment (each component)                  |M| <= 1e4           N m
+solver.nodes                                     segments .. 300      1
+solver.tolerance                                 1e-16 .. 1           1
+solver.max_iterations                            1 .. 100000          1
+solver.starts                                    1 .. 100             1
+solver.print_level                               0 .. 12 (IPOPT's)    1
+ik.magnet_min_distance, ik.magnet_max_distance   0 .. 100             m
+ik.keepout_point, ik.keepout_sphere_center       |x| <= 100           m
+ik.keepout_sphere_radius                         0 .. 100             m
+ik.direction_weight                              0 .. 1e6             1
+===============================================  ===================  ==========
+
+`solver.nodes` must be at least the number of segments into which the load points and
+the inner balls' centres cut [0, tube.length] (every breakpoint is a node; see
+`minimum_intervals`), and at most `MAX_NODES`: 300 intervals already take 26 s and
+1.3 GB for one forward solve of the paper's robot (2 cores), 100 take 4 s and 0.34 GB.
 """
 
 from __future__ import annotations
@@ -125,6 +169,94 @@ def _fail(source: str, key: str, message: str) -> ProblemError:
 
 
 MAX_INT = 2**31 - 1  # the solvers' (IPOPT's) integer range
+MAX_NODES = 300
+MAX_LOADS = 100
+MAX_TENDONS = 16
+MAX_BALLS = 100
+
+# dotted key ("*" = any list index) -> (smallest admissible magnitude of a non-zero value or
+# None, largest admissible magnitude, unit); see the table of the module docstring
+LIMITS: dict[str, tuple[float | None, float, str]] = {
+    "tube.length": (1e-6, 10.0, "m"),
+    "tube.outer_diameter": (1e-6, 1.0, "m"),
+    "tube.inner_diameter": (None, 1.0, "m"),
+    "tube.youngs_modulus": (1.0, 1e13, "Pa"),
+    "tube.shear_modulus": (1.0, 1e13, "Pa"),
+    "tube.density": (None, 1e5, "kg/m^3"),
+    "tube.precurvature": (None, 1e4, "1/m"),
+    "tube.base_position": (None, 100.0, "m"),
+    "tube.base_rotation": (None, 1000.0, "rad"),
+    "tube.tendons.*.offset": (None, 1.0, "m"),
+    "tube.tendons.*.angle": (None, 1000.0, "rad"),
+    "tube.tendons.*.tension": (None, 1e5, "N"),
+    "chain.ball_diameter": (1e-6, 1.0, "m"),
+    "chain.ball_mass": (None, 10.0, "kg"),
+    "chain.remanence": (None, 10.0, "T"),
+    "chain.total_balls": (None, MAX_BALLS, ""),
+    "chain.extended_balls": (None, MAX_BALLS, ""),
+    "magnet.position": (None, 100.0, "m"),
+    "magnet.remanence": (None, 10.0, "T"),
+    "magnet.diameter": (1e-6, 10.0, "m"),
+    "magnet.length": (1e-6, 10.0, "m"),
+    "environment.gravity": (None, 1e4, "m/s^2"),
+    "loads.*.s": (None, 10.0, "m"),
+    "loads.*.force": (None, 1e5, "N"),
+    "loads.*.moment": (None, 1e4, "N m"),
+    "solver.nodes": (None, MAX_NODES, ""),
+    "solver.tolerance": (1e-16, 1.0, ""),
+    "solver.max_iterations": (None, 100_000, ""),
+    "solver.starts": (None, 100, ""),
+    "solver.print_level": (None, 12, ""),
+    "ik.max_tension": (None, 1e5, "N"),
+    "ik.magnet_min_distance": (None, 100.0, "m"),
+    "ik.magnet_max_distance": (None, 100.0, "m"),
+    "ik.keepout_point": (None, 100.0, "m"),
+    "ik.keepout_sphere_center": (None, 100.0, "m"),
+    "ik.keepout_sphere_radius": (None, 100.0, "m"),
+    "ik.direction_weight": (None, 1e6, ""),
+}
+ARRAY_LIMITS = {"tube.tendons": MAX_TENDONS, "loads": MAX_LOADS}
+
+
+def _limit_key(dotted: str) -> str:
+    return ".".join("*" if part.isdigit() else part for part in dotted.split("."))
+
+
+def _check_limits(source: str, dotted: str, value) -> None:
+    """Refuse a magnitude outside `LIMITS` (one line naming the bound and its unit)."""
+    limit = LIMITS.get(_limit_key(dotted))
+    if limit is None:
+        return
+    lo, hi, unit = limit
+    unit = f" {unit}" if unit else ""
+    for x in value if isinstance(value, list) else [value]:
+        if abs(x) > hi:
+            raise _fail(source, dotted, f"must be at most {hi:g}{unit} in magnitude "
+                                        f"(validation.LIMITS), got {value!r:.60}")
+        if lo is not None and x != 0 and abs(x) < lo:
+            raise _fail(source, dotted, f"must be at least {lo:g}{unit} in magnitude "
+                                        f"(validation.LIMITS), got {value!r:.60}")
+
+
+def minimum_intervals(length: float, breakpoints) -> int:
+    """Fewest collocation intervals that put every breakpoint on a node.
+
+    The breakpoints (load points, inner ball centres; clipped to [0, L]) cut [0, L] into
+    segments and each segment needs at least one interval (`tube.make_grid`).
+    """
+    points = {0.0, float(length), *[min(max(float(b), 0.0), float(length)) for b in breakpoints]}
+    return len([p for p in points if 0.0 < p < length]) + 1
+
+
+def _breakpoints(doc: dict) -> list[float]:
+    """The arc lengths that must be nodes (`nlp.structure_for`): loads and inner balls."""
+    length = doc["tube"]["length"]
+    points = [load["s"] for load in doc.get("loads", [])]
+    chain = doc.get("chain")
+    if chain and chain.get("total_balls", 0) > 0:
+        inside = chain["total_balls"] - chain["extended_balls"]
+        points += [length - k * chain["ball_diameter"] for k in range(inside - 1, -1, -1)]
+    return points
 
 
 def _is_number(x) -> bool:
@@ -187,10 +319,15 @@ def _check_table(source: str, prefix: str, table, schema: dict[str, Key]) -> Non
         elif spec.kind == "tables":
             if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
                 raise _fail(source, dotted, "expected an array of tables ([[...]])")
+            if len(value) > ARRAY_LIMITS[dotted]:
+                raise _fail(source, dotted, f"at most {ARRAY_LIMITS[dotted]} entries, "
+                                            f"got {len(value)}")
             for i, item in enumerate(value):
                 _check_table(source, f"{dotted}.{i}", item, ARRAYS[dotted])
         else:
             _check_value(source, dotted, spec, value)
+            if spec.kind in ("float", "int", "vec3"):
+                _check_limits(source, dotted, value)
     for key, spec in schema.items():
         if spec.required and key not in table:
             raise _fail(source, f"{prefix}.{key}" if prefix else key, "missing required key")
@@ -244,6 +381,12 @@ def check_consistency(doc: dict, source: str) -> None:
         closest = math.sqrt(sum(c * c for c in rel))
         if closest < half_diagonal:
             raise _fail(source, "magnet.position", f"the magnet at {pos} is inside the robot")
+    nodes = doc.get("solver", {}).get("nodes", 20)
+    need = minimum_intervals(length, _breakpoints(doc))
+    if nodes < need:
+        raise _fail(source, "solver.nodes",
+                    f"must be >= {need} here (the load points and inner balls cut the tube "
+                    f"into {need} segments, each needs an interval), got {nodes}")
     ik = doc.get("ik", {})
     lo, hi = ik.get("magnet_min_distance", 0.05), ik.get("magnet_max_distance", 0.30)
     if lo >= hi:
