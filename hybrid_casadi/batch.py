@@ -34,6 +34,13 @@ Outputs in `--out DIR` (SI units: m, s; percentages in %):
   (the paper's Table I).
 - with `--plots`: `case_KK.png` (front and side view) and `summary.png` (all cases).
 
+A batch of more than `MAX_CASES` cases is refused unless `allow_large` (`--allow-large`);
+cases are enumerated lazily (case k is decoded from k, never a list of all of them).
+JSON outputs are strict (non-finite numbers as ``null``), CSV cells of non-finite numbers
+are empty. SIGINT/SIGTERM stop the batch after the running case(s): finished cases stay,
+worker processes are killed, temporary files removed; workers also die with the parent
+(even a SIGKILLed one).
+
 Every case JSON and the CSV are written atomically (temporary file + `os.replace`) as
 soon as the case finishes, so a killed batch keeps each finished case; a rerun skips
 cases whose JSON says `solved` with the same case document and model (`--force` redoes
@@ -44,22 +51,32 @@ from __future__ import annotations
 
 import copy
 import csv
+import ctypes
 import hashlib
 import io
-import itertools
 import json
 import math
 import multiprocessing as mp
 import os
+import signal
 import sys
-import tempfile
+import threading
 import time
+from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import interrupts
+from .formatting import format_value, num
+from .jsonio import write_atomic, write_json
 from .problem import apply_override, build_problem, parse_override, read_toml
 from .validation import ProblemError
+
+MAX_CASES = 10_000
+"""Most cases a batch may have without `allow_large` (at about 1 s per case: 3 hours)."""
+MEASURED_LIMIT = 10.0
+"""Largest admissible magnitude of a measured coordinate (m)."""
 
 BATCH_KEYS = ("base", "axes", "set", "name", "description")
 MEASURED_COLUMNS = ("case", "tube_tip_proxy_x", "tube_tip_proxy_y", "tube_tip_proxy_z",
@@ -84,13 +101,49 @@ class Case:
     sha: str                # SHA-256 of the case document (canonical JSON)
 
 
+class Cases(Sequence):
+    """The cases of a batch, made on demand: case k is the k-th element of the Cartesian
+    product of the axes (last axis fastest), decoded from k in mixed radix."""
+
+    def __init__(self, base: dict, axes: dict, source: str) -> None:
+        self.base, self.axes, self.source = base, axes, source
+        self.sizes = [len(v) for v in axes.values()]
+        self.count = math.prod(self.sizes)
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __getitem__(self, index):  # type: ignore[override]
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(self.count))]
+        if index < 0:
+            index += self.count
+        if not 0 <= index < self.count:
+            raise IndexError(index)
+        combo, rest = [], index
+        for size in reversed(self.sizes):
+            rest, k = divmod(rest, size)
+            combo.append(k)
+        doc = copy.deepcopy(self.base)
+        inputs = {}
+        for (key, values), k in zip(self.axes.items(), reversed(combo), strict=True):
+            apply_override(doc, key, copy.deepcopy(values[k]), f"{self.source}: axes")
+            inputs[key] = values[k]
+        sha = hashlib.sha256(_canonical(doc).encode()).hexdigest()
+        return Case(index, inputs, doc, sha)
+
+    def __iter__(self) -> Iterator[Case]:
+        for index in range(self.count):
+            yield self[index]
+
+
 @dataclass
 class Batch:
     path: Path
     base_path: Path
     axes: dict              # axis path -> list of values (file order)
     overrides: list = field(default_factory=list)  # "[set]" and --set, as PATH=VALUE text
-    cases: list = field(default_factory=list)
+    cases: Sequence = field(default_factory=list)
 
     @property
     def width(self) -> int:
@@ -117,11 +170,14 @@ def _has_path(doc, path: str) -> bool:
 
 
 def _canonical(obj) -> str:
+    # the identity of a case document (hash input only, never an output file)
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
 
 
-def load_batch(path, overrides=()) -> Batch:
-    """Read and validate a batch file; enumerate its cases. Raises `ProblemError`."""
+def load_batch(path, overrides=(), allow_large: bool = False) -> Batch:
+    """Read and validate a batch file; its cases are made lazily (`Cases`).
+
+    Raises `ProblemError`, also for more than `MAX_CASES` cases unless `allow_large`."""
     path = Path(path)
     raw = read_toml(path)
     for key in raw:
@@ -167,17 +223,17 @@ def load_batch(path, overrides=()) -> Batch:
             raise ProblemError(f"{path}: axes.{key}: empty list (no cases)")
         if not _has_path(base, key):
             raise ProblemError(f"{path}: axes.{key}: no such key in the base file {base_path.name}")
+    count = math.prod(len(v) for v in axes.values())
+    if count > MAX_CASES and not allow_large:
+        sizes = " x ".join(str(len(v)) for v in axes.values())
+        raise ProblemError(f"{path}: axes: {sizes} = {count} cases, more than {MAX_CASES} "
+                           "(batch.MAX_CASES); pass --allow-large to run them anyway")
     # the base itself (with the overrides) must be a valid problem: a bad base is bad input
     build_problem(copy.deepcopy(base), f"{base_path}")
     batch = Batch(path=path, base_path=base_path, axes=dict(axes), overrides=texts)
-    for index, combo in enumerate(itertools.product(*axes.values())):
-        doc = copy.deepcopy(base)
-        inputs = {}
-        for key, value in zip(axes, combo, strict=True):
-            apply_override(doc, key, copy.deepcopy(value), f"{path}: axes")
-            inputs[key] = value
-        sha = hashlib.sha256(_canonical(doc).encode()).hexdigest()
-        batch.cases.append(Case(index, inputs, doc, sha))
+    batch.cases = Cases(base, batch.axes, str(path))
+    if count:  # an axis value that cannot be applied is bad input, found on the first case
+        batch.cases[0]
     return batch
 
 
@@ -229,39 +285,6 @@ def solve_case(task: tuple) -> dict:
 
 
 # ---------------------------------------------------------------------- files
-def write_atomic(path: Path, text: str) -> None:
-    """Write text to path atomically: a temporary file in the same directory, then replace."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
-def format_value(v) -> str:
-    """An axis value for the CSV: numbers as written, vectors as "[0, 1, 0]"."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, list):
-        return "[" + ", ".join(format_value(x) for x in v) + "]"
-    if isinstance(v, float):
-        return repr(v)
-    return str(v)
-
-
-def _num(x) -> str:
-    return "" if x is None else repr(float(x))
-
-
 def csv_row(case: Case, record: dict | None) -> dict:
     row = {"case": case.index}
     row.update({k: format_value(v) for k, v in case.inputs.items()})
@@ -274,11 +297,11 @@ def csv_row(case: Case, record: dict | None) -> dict:
     solver = record.get("solver") or {}
     row.update({
         "status": record.get("status", "failed"),
-        "tube_tip_proxy_x": _num(proxy[0]), "tube_tip_proxy_y": _num(proxy[1]),
-        "tube_tip_proxy_z": _num(proxy[2]),
-        "tip_x": _num(tip[0]), "tip_y": _num(tip[1]), "tip_z": _num(tip[2]),
+        "tube_tip_proxy_x": num(proxy[0]), "tube_tip_proxy_y": num(proxy[1]),
+        "tube_tip_proxy_z": num(proxy[2]),
+        "tip_x": num(tip[0]), "tip_y": num(tip[1]), "tip_z": num(tip[2]),
         "iterations": solver.get("iterations", ""),
-        "seconds": _num(record.get("case", {}).get("seconds")),
+        "seconds": num(record.get("case", {}).get("seconds")),
         "reason": record.get("reason", ""),
     })
     return row
@@ -381,6 +404,10 @@ def load_measured(path, n_cases: int) -> dict:
                                        "number") from None
                 if not math.isfinite(v):
                     raise ProblemError(f"{path}: line {line}: column {col}: {cell!r} is not finite")
+                if abs(v) > MEASURED_LIMIT:
+                    raise ProblemError(f"{path}: line {line}: column {col}: {cell!r}: a measured "
+                                       f"coordinate must be at most {MEASURED_LIMIT:g} m in "
+                                       "magnitude (metres expected)")
                 values[col] = v
             data[case] = values
             line_of[case] = line
@@ -445,9 +472,9 @@ def table_markdown(t: dict, model: str, batch: Batch) -> str:
 
 def write_errors(out: Path, batch: Batch, records: dict, measured: dict, model: str) -> dict:
     rows = error_rows(batch, records, measured)
-    fmt = [{k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()} for r in rows]
+    fmt = [{k: (num(v) if isinstance(v, float) else v) for k, v in r.items()} for r in rows]
     write_atomic(out / "errors.csv", _csv_text(ERROR_COLUMNS, fmt))
-    write_atomic(out / "errors.units.json", json.dumps(ERRORS_UNITS, indent=1) + "\n")
+    write_json(out / "errors.units.json", ERRORS_UNITS)
     t = table_one(rows)
     text = table_markdown(t, model, batch)
     write_atomic(out / "table.md", text)
@@ -519,33 +546,81 @@ def _mp_context():
     return mp.get_context("fork" if "fork" in methods else "spawn")
 
 
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _worker_init(parent: int) -> None:
+    """A batch worker dies with its parent, and leaves signals to it.
+
+    Linux: prctl(PR_SET_PDEATHSIG, SIGKILL) kills the worker when the parent dies, even by
+    SIGKILL; everywhere, a watchdog thread polls os.getppid() and exits when the parent has
+    gone. Ctrl-C (SIGINT to the whole process group) is ignored: the parent stops the batch
+    and terminates the workers; SIGTERM keeps its default action (die).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(1)
+
+    def watchdog() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watchdog, name="parent-watchdog", daemon=True).start()
+
+
+def _kill_pools(pools) -> None:
+    """Stop worker pools now: cancel queued cases and kill the running workers."""
+    for pool in pools:
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        for proc in procs:
+            try:
+                proc.kill()
+            except (OSError, ValueError):
+                pass
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            proc.join(timeout=2.0)
+
+
 def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=None, workers: int = 1,
               force: bool = False, plots: bool = False, overrides=(), progress: bool = True,
-              warm: bool = False, echo: bool = False) -> dict:
+              warm: bool = False, echo: bool = False, allow_large: bool = False) -> dict:
     """Run a batch programmatically. Returns a summary dict (see `run_batch_cli`).
 
     Raises `ProblemError` for a bad batch file, `--set`, or measured file (all checked
     before anything is solved). `warm=True` warm-starts each case from the previous one of
-    its structure (faster, but results then depend on the case order).
+    its structure (faster, but results then depend on the case order). More than
+    `MAX_CASES` cases need `allow_large`.
     """
     if model not in ("closed-form", "sequential", "coupled"):
         raise ProblemError(f"--model: {model!r}: expected closed-form, sequential or coupled")
     if int(workers) < 1:
         raise ProblemError(f"--workers: {workers}: must be >= 1")
-    batch = load_batch(batch_path, list(overrides))
+    batch = load_batch(batch_path, list(overrides), allow_large=allow_large)
     meas = load_measured(measured, len(batch.cases)) if measured is not None else None
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ProblemError(f"--out: {out}: cannot create directory ({exc})") from None
-    write_atomic(out / "cases.units.json", json.dumps(CASES_UNITS, indent=1) + "\n")
+    try:
+        write_json(out / "cases.units.json", CASES_UNITS)
+    except OSError as exc:
+        raise ProblemError(f"--out: {out}: cannot write there ({exc.strerror or exc})") from None
     t_start = time.perf_counter()
 
     records = {} if force else _current(out, batch, model)
     reused = {k for k, rec in records.items() if rec.get("status") == "solved"}
     records = {k: records[k] for k in reused}
-    todo = [c for c in batch.cases if c.index not in reused]
+    todo = [c.index for c in batch.cases if c.index not in reused]
     write_cases_csv(out, batch, records)
     source = str(batch.base_path)
 
@@ -554,35 +629,38 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
                 {"inputs": case.inputs, "set": batch.overrides, "base": source, "sha": case.sha,
                  "warm": warm})
 
-    by_index = {c.index: c for c in batch.cases}
+    by_index = batch.cases  # case k is batch.cases[k], made on demand
     plotter = _CasePlotter(out, batch) if plots else None
 
     def finish(record: dict) -> None:
         index = record["case"]["index"]
-        write_atomic(out / f"{batch.name(index)}.json", json.dumps(record, indent=1) + "\n")
+        write_json(out / f"{batch.name(index)}.json", record)
         records[index] = record
         write_cases_csv(out, batch, records)
         if plotter is not None:
             plotter.case(by_index[index], record)
+        interrupts.check()  # a signal CasADi swallowed during the case stops the batch here
 
     n_workers = min(int(workers), max(len(todo), 1))
     if n_workers <= 1 or not todo:
         bar = _progress(len(batch.cases), len(reused), progress)
         try:
-            for case in todo:
-                bar.set_postfix_str(f"case {case.index}")
-                finish(solve_case(task(case)))
+            for index in todo:
+                bar.set_postfix_str(f"case {index}")
+                finish(solve_case(task(by_index[index])))
                 bar.update(1)
         finally:
             bar.close()
     else:
         groups: dict = {}
-        for case in todo:
-            groups.setdefault(_structure_key(case, model, source), []).append(case.index)
+        for index in todo:
+            groups.setdefault(_structure_key(by_index[index], model, source), []).append(index)
         plan = _partition(list(groups.values()), n_workers)
         ctx = _mp_context()
-        pools = [ProcessPoolExecutor(max_workers=1, mp_context=ctx) for _ in plan]
+        pools = [ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_worker_init,
+                                     initargs=(os.getpid(),)) for _ in plan]
         pending = set()
+        stopped = True
         try:
             for pool, indices in zip(pools, plan, strict=True):
                 pending |= {pool.submit(solve_case, task(by_index[i])) for i in indices}
@@ -595,9 +673,13 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
                         bar.update(1)
             finally:
                 bar.close()
+            stopped = False
         finally:
-            for pool in pools:
-                pool.shutdown(wait=True, cancel_futures=True)
+            if stopped:  # a signal or an error: do not wait for the running cases
+                _kill_pools(pools)
+            else:
+                for pool in pools:
+                    pool.shutdown(wait=True, cancel_futures=True)
 
     # rebuild from the per-case files, so the CSV always matches what is on disk
     records = _current(out, batch, model)
@@ -660,5 +742,6 @@ def run_batch_cli(args) -> int:
     """`hybrid-casadi batch`: 0 all cases solved, 1 some failed (ProblemError -> 2 in cli)."""
     summary = run_batch(args.problem, model=args.model, out_dir=args.out, measured=args.measured,
                         workers=args.workers, force=args.force, plots=args.plots,
-                        overrides=tuple(args.overrides or ()), progress=True, echo=True)
+                        overrides=tuple(args.overrides or ()), progress=True, echo=True,
+                        allow_large=bool(getattr(args, "allow_large", False)))
     return 1 if summary["failed"] else 0

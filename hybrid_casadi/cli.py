@@ -1,18 +1,25 @@
 """Command line: `hybrid-casadi forward|ik|batch|workspace` (contract in INTERFACE.md).
 
-Exit status: 0 done; 1 the solver failed (the JSON still says so); 2 bad input
-(one line on stderr, no traceback); 3 the goal is unreachable.
+Exit status: 0 done; 1 the solver failed (the JSON still says so); 2 bad input or an
+output that cannot be written (one line on stderr, no traceback); 3 the goal is
+unreachable; 130 / 143 stopped by SIGINT / SIGTERM (finished batch cases are kept,
+temporary files removed); 141 stdout closed early (``| head``), quietly.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import errno
+import os
+import signal
 import sys
 
-from .validation import ProblemError
+from . import interrupts
+from .jsonio import dumps, remove_temporaries
+from .validation import LIMITS, ProblemError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_UNREACHABLE = 0, 1, 2, 3
+EXIT_BROKEN_PIPE = 128 + 13  # as a shell reports a process killed by SIGPIPE
 MODELS = ("closed-form", "sequential", "coupled")
 
 
@@ -21,6 +28,18 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):  # noqa: D401
         raise ProblemError(f"{self.prog}: {message}")
+
+
+def _starts(text: str) -> int:
+    """`--starts K`: an integer 1 .. 100, like the file key `solver.starts`."""
+    try:
+        k = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    hi = int(LIMITS["solver.starts"][1])
+    if not 1 <= k <= hi:
+        raise argparse.ArgumentTypeError(f"must be >= 1 and <= {hi} (as solver.starts), got {k}")
+    return k
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -37,7 +56,7 @@ def _parser() -> argparse.ArgumentParser:
 
     f = sub.add_parser("forward", help="forward statics / kinematics")
     common(f)
-    f.add_argument("--starts", type=int, default=None, help="keep the lowest-energy minimum of K starts")
+    f.add_argument("--starts", type=_starts, default=None, help="keep the lowest-energy minimum of K starts")
     f.add_argument("--plot", default=None, metavar="FILE", help="front, side and 3-D views")
 
     k = sub.add_parser("ik", help="inverse kinematics")
@@ -55,6 +74,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--force", action="store_true", help="recompute finished cases")
     b.add_argument("--plots", action="store_true", help="write each case's front/side view")
     b.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")
+    b.add_argument("--allow-large", action="store_true",
+                   help="run a batch of more cases than batch.MAX_CASES")
 
     w = sub.add_parser("workspace", help="dexterous workspace angle ranges (paper section IV)")
     common(w, models=False)
@@ -64,7 +85,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _emit(result: dict, as_json: bool, summary) -> None:
     if as_json:
-        print(json.dumps(result, indent=None))
+        print(dumps(result, indent=None))
     else:
         print(summary(result))
 
@@ -126,13 +147,42 @@ def run(argv: list[str] | None = None) -> int:
     raise AssertionError(args.command)
 
 
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so the interpreter's last flush cannot fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the CLI and exit: one line on stderr for every expected failure, no traceback."""
+    interrupts.install()
     try:
         code = run(argv)
+        interrupts.check()  # a signal CasADi swallowed still stops the run
+        sys.stdout.flush()
     except ProblemError as exc:
         print(f"error: {exc}", file=sys.stderr)
         code = EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        code = 130
+    except KeyboardInterrupt as exc:
+        remove_temporaries()
+        signum = getattr(exc, "signum", None) or interrupts.received() or 2
+        print(f"interrupted ({signal.Signals(signum).name})", file=sys.stderr)
+        code = 128 + signum
+    except BrokenPipeError:  # the reader went away (| head): stop quietly
+        _silence_stdout()
+        code = EXIT_BROKEN_PIPE
+    except OSError as exc:  # a full disk, an unwritable --out or --plot, a closed stdout
+        if exc.errno == errno.EPIPE:
+            _silence_stdout()
+            code = EXIT_BROKEN_PIPE
+        else:
+            where = f" {exc.filename}" if exc.filename else " (stdout)"
+            print(f"error: cannot write{where}: {exc.strerror or exc}", file=sys.stderr)
+            _silence_stdout()
+            code = EXIT_BAD_INPUT
+    finally:
+        remove_temporaries()
     sys.exit(code)

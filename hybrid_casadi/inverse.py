@@ -39,7 +39,7 @@ from . import closedform as cf
 from .nlp import HybridStructure, Mechanics, chain_parameters, structure_for
 from .packing import Pack
 from .params import Problem
-from .solve import CompiledNLP, ipopt_options
+from .solve import CompiledNLP, ipopt_options, ipopt_print_level
 from .statics import get_model, result_object, solve_forward
 from .tube import tube_parameters
 from .validation import ProblemError
@@ -333,22 +333,70 @@ def ik_result(problem: Problem, goal, direction, model: str = "sequential",
         raise ProblemError("ik: --goal and --direction need three finite numbers each, "
                            "the direction non-zero")
     v = v / np.linalg.norm(v)
+    outside = outside_reach(problem, goal) if problem.has_chain and problem.magnet else None
+    if outside is not None:  # known before any solve: answer at once
+        return _unreachable_at_once(problem, goal, v, model, outside, time.perf_counter() - t0)
     n_starts = len(START_VARIANTS) if max_starts is None else max(1, max_starts)
     plans = ([(True, 0)] if warm else []) + [(False, k) for k in range(n_starts)]
     best, tried = None, 0
-    for use_warm, start in plans:
-        tried += 1
-        out = _attempt(problem, goal, v, model, place_magnet, use_warm, start)
-        out["start"] = "warm" if use_warm else START_VARIANTS[start]
-        if best is None or out["status"] == "solved" or _score(out) < _score(best):
-            best = out
-        if out["status"] == "solved":
-            break
+    with ipopt_print_level(problem.solver.print_level):
+        for use_warm, start in plans:
+            tried += 1
+            out = _attempt(problem, goal, v, model, place_magnet, use_warm, start)
+            out["start"] = "warm" if use_warm else START_VARIANTS[start]
+            if best is None or out["status"] == "solved" or _score(out) < _score(best):
+                best = out
+            if out["status"] == "solved":
+                break
     best["solver"]["seconds"] = time.perf_counter() - t0
     best["attempts"] = tried
     if best["status"] != "solved":
         best["reason"] = _unreachable_reason(problem, goal, v, best)
     return best
+
+
+def outside_reach(problem: Problem, goal) -> str | None:
+    """Why no pose of the robot can put its tip at `goal`, or None when that is not known.
+
+    Two necessary conditions, in the base frame (origin at tube.base_position; the base
+    rotation is about z and changes neither distance used here):
+
+    * the tip is at most the tube length plus the extended chain, L + n d (the tube's
+      axial stretch is well below the 1e-3 margin allowed), from the base;
+    * the tip cannot lie in the tube's own body at the base, nor behind the base on its
+      axis: the cylinder of radius OD/2 about the axis for z < OD/2 (the tube leaves the
+      clamp straight along +z and the robot cannot pass through its own material).
+    """
+    tube = problem.tube
+    chain = problem.chain
+    n_d = chain.extended_balls * chain.ball_diameter if problem.has_chain else 0.0
+    reach = tube.length + n_d
+    rel = np.asarray(goal, float) - np.asarray(tube.base_position, float)
+    dist = float(np.linalg.norm(rel))
+    if dist > reach * (1 + 1e-3) + POSITION_TOL:
+        return (f"the goal is {dist:.4g} m from the base, farther than the robot reaches "
+                f"(tube length + n d = {reach:.4g} m)")
+    rho, z = float(math.hypot(rel[0], rel[1])), float(rel[2])
+    r = 0.5 * tube.outer_diameter
+    if rho < r and z < r:
+        where = "behind the base on its axis" if z < 0 else "inside the tube's own body at the base"
+        return (f"the goal is {where} ({1e3 * rho:.3g} mm from the axis, {1e3 * z:.3g} mm along "
+                f"it; the tube of radius {1e3 * r:.3g} mm leaves its base along +z)")
+    return None
+
+
+def _unreachable_at_once(problem: Problem, goal, v, model: str, reason: str, seconds: float) -> dict:
+    """The `ik` object of a goal `outside_reach` rules out: no solve, no closest pose."""
+    return {"model": model, "status": "unreachable", "reason": reason,
+            "goal": goal.tolist(), "direction": v.tolist(),
+            "tendon_tensions": None, "base_rotation": None, "field_direction": None,
+            "magnet": {"position": list(problem.magnet.position) if problem.magnet else None,
+                       "direction": list(problem.magnet.direction) if problem.magnet else None},
+            "tip": None, "tip_direction": None, "position_error": None, "direction_error": None,
+            "stable": None, "forward": None, "closest": None, "attempts": 0,
+            "solver": {"status": "not solved (outside the reachable set)", "iterations": 0,
+                       "seconds": seconds, "max_violation": None},
+            "units": {"length": "m", "angle": "rad", "force": "N"}}
 
 
 def _score(out: dict) -> float:

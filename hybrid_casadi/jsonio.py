@@ -7,8 +7,8 @@ never reach a file or stdout. `csv_cell` is the CSV counterpart (non-finite -> e
 
 `write_atomic` writes a file through a temporary file in the same directory and
 ``os.replace``: a reader sees the old file or the new one, never half of one. The
-temporary file is removed on any exception (including KeyboardInterrupt), and the ones
-still alive when a signal stops the process are removed by `remove_temporaries`.
+temporary file is removed on any exception; SIGINT/SIGTERM are held back while a file
+is written (`interrupts.deferred`), and `remove_temporaries` removes any left over.
 """
 
 from __future__ import annotations
@@ -21,6 +21,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .interrupts import deferred
 
 _LIVE_TEMPS: set[str] = set()
 
@@ -69,6 +71,11 @@ def write_atomic(path: str | Path, text: str, mode: int = 0o644) -> None:
     any exception; an ``OSError`` (unwritable directory, full disk) propagates.
     """
     path = Path(path)
+    with deferred():  # a signal waits until the file is complete or removed
+        _write(path, text, mode)
+
+
+def _write(path: Path, text: str, mode: int) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     _LIVE_TEMPS.add(tmp)
     try:

@@ -20,6 +20,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 
+from .formatting import format_value  # noqa: E402
+
 LOAD_COLORS = ("#1f77b4", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2")
 # (horizontal, vertical) world components of each small-multiple view; x is up in both
 _VIEW = {"side": (2, 0, "z [mm]", "x [mm]"), "front": (1, 0, "y [mm]", "x [mm]")}
@@ -66,8 +68,6 @@ def _draw_small(ax, rec: dict, view: str, color: str, ball_d: float, n_inside: i
 
 
 def _label(v) -> str:
-    from .batch import format_value
-
     return format_value(v)
 
 

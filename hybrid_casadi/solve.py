@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
+import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+
+from . import interrupts
 
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 
@@ -46,6 +51,21 @@ def ipopt_options(tol: float = 1e-10, max_iter: int = 500, print_level: int = 0,
     return opts
 
 
+_PRINT_LEVEL = [0]
+
+
+@contextlib.contextmanager
+def ipopt_print_level(level: int) -> Iterator[None]:
+    """IPOPT's `print_level` (0..12, `solver.print_level`) for the solves inside the block.
+
+    IPOPT's output goes to stderr, so stdout stays the result (``--json`` parses)."""
+    _PRINT_LEVEL.append(int(level))
+    try:
+        yield
+    finally:
+        _PRINT_LEVEL.pop()
+
+
 class CompiledNLP:
     """An IPOPT solver built once for a structure; `solve` warm-starts from the last solution."""
 
@@ -68,6 +88,8 @@ class CompiledNLP:
                      "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-7,
                      "ipopt.warm_start_slack_bound_push": 1e-9})
         self.warm_solver = ca.nlpsol("solver_warm", "ipopt", nlp, warm)
+        self._nlp, self._options = nlp, {False: options, True: warm}
+        self._verbose: dict = {}
         self.g_function = ca.Function("g", [x, p], [g])
         self.build_seconds = time.perf_counter() - t0
 
@@ -80,9 +102,17 @@ class CompiledNLP:
             args["lam_g0"] = lam_g0
             args["lam_x0"] = lam_x0 if lam_x0 is not None else np.zeros(self.nx)
             solver = self.warm_solver
+        level = _PRINT_LEVEL[-1]
+        if level != int(self._options[False].get("ipopt.print_level", 0)):
+            solver = self._at_level(level, solver is self.warm_solver)
         t0 = time.perf_counter()
-        sol = solver(**args)
+        if level > 0:
+            with contextlib.redirect_stdout(sys.stderr):
+                sol = solver(**args)
+        else:
+            sol = solver(**args)
         seconds = time.perf_counter() - t0
+        interrupts.check()  # CasADi swallows a KeyboardInterrupt raised inside IPOPT
         stats = solver.stats()
         x = np.asarray(sol["x"]).ravel()
         g = np.asarray(sol["g"]).ravel()
@@ -101,3 +131,16 @@ class CompiledNLP:
             seconds=seconds,
             max_violation=float(viol.max()) if viol.size else 0.0,
         )
+
+    def _at_level(self, level: int, warm: bool):
+        """The cold or warm solver with another IPOPT print level (built once, sharing the
+        derivative functions of the first)."""
+        key = (level, warm)
+        if key not in self._verbose:
+            opts = dict(self._options[warm])
+            opts.update({"grad_f": self.solver.get_function("nlp_grad_f"),
+                         "jac_g": self.solver.get_function("nlp_jac_g"),
+                         "hess_lag": self.solver.get_function("nlp_hess_l"),
+                         "ipopt.print_level": level})
+            self._verbose[key] = ca.nlpsol(f"solver_{level}", "ipopt", self._nlp, opts)
+        return self._verbose[key]

@@ -13,7 +13,7 @@ from .nlp import HybridStructure, Mechanics, chain_parameters, structure_for
 from .packing import Pack
 from .params import Problem
 from .rotations import quat_to_rot_np
-from .solve import CompiledNLP, SolveReport, ipopt_options
+from .solve import CompiledNLP, SolveReport, ipopt_options, ipopt_print_level
 from .stability import reduced_hessian_min_eig, to_scipy
 from .tube import constant_strain_guess, tube_parameters
 
@@ -375,7 +375,8 @@ def forward_result(problem: Problem, model: str = "sequential", starts: int | No
                    warm: bool = False) -> dict:
     """Solve and return the INTERFACE.md `forward` object (plain JSON types)."""
     t0 = time.perf_counter()
-    fm, rep, p, nodes_s = solve_forward(problem, model, starts, warm)
+    with ipopt_print_level(problem.solver.print_level):
+        fm, rep, p, nodes_s = solve_forward(problem, model, starts, warm)
     seconds = time.perf_counter() - t0
     return result_object(problem, model, fm, rep, p, nodes_s, seconds)
 

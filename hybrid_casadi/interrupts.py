@@ -1,0 +1,68 @@
+"""SIGINT / SIGTERM: stop a run promptly and cleanly, whatever IPOPT does with the signal.
+
+CasADi runs IPOPT with its own interrupt handling: a ``KeyboardInterrupt`` raised while
+a solve is in C++ is swallowed (the solve simply returns, or IPOPT keeps iterating), so
+Ctrl-C alone cannot be relied on. `install` therefore sets Python handlers that record
+the signal (and raise `Interrupted` once, for the Python code between solves), and
+`check` re-raises it after every NLP solve and between batch cases: a run stops within
+one solve. The CLI turns `Interrupted` into exit status 128 + signal number (130 for
+SIGINT, 143 for SIGTERM) after removing temporary files.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+from collections.abc import Iterator
+
+_RECEIVED: list[int] = []
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by a signal; `signum` is the signal number."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = int(signum)
+
+    @property
+    def exit_status(self) -> int:
+        """128 + the signal number, as a shell reports a process killed by it."""
+        return 128 + self.signum
+
+
+def _handler(signum: int, frame) -> None:  # noqa: ARG001 - signal handler signature
+    first = not _RECEIVED
+    _RECEIVED.append(signum)
+    if first:
+        raise Interrupted(signum)
+
+
+def install() -> None:
+    """Handle SIGINT and SIGTERM with `_handler` (main thread only)."""
+    _RECEIVED.clear()
+    for sig in SIGNALS:
+        signal.signal(sig, _handler)
+
+
+def received() -> int | None:
+    """The first signal received since `install`, or None."""
+    return _RECEIVED[0] if _RECEIVED else None
+
+
+def check() -> None:
+    """Raise `Interrupted` if a signal arrived (even one CasADi swallowed)."""
+    if _RECEIVED:
+        raise Interrupted(_RECEIVED[0])
+
+
+@contextlib.contextmanager
+def deferred() -> Iterator[None]:
+    """Block SIGINT/SIGTERM for a short critical section (a file write); they are
+    delivered, and their handler runs, when it ends."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
