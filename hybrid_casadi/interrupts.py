@@ -61,6 +61,9 @@ def check() -> None:
 def deferred() -> Iterator[None]:
     """Block SIGINT/SIGTERM for a short critical section (a file write); they are
     delivered, and their handler runs, when it ends."""
+    if not hasattr(signal, "pthread_sigmask"):  # not POSIX: no signal masks
+        yield
+        return
     old = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
     try:
         yield
