@@ -9,10 +9,11 @@ arrays in SI units. ``to_json()`` is exactly what ``hybrid-casadi ... --json`` p
 from __future__ import annotations
 
 import copy
-import json
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .jsonio import dumps
 
 
 def _array(value) -> np.ndarray | None:
@@ -20,23 +21,9 @@ def _array(value) -> np.ndarray | None:
 
 
 def json_text(obj: dict, indent: int | None = None) -> str:
-    """The one JSON encoding of every result (stdout, case files): RFC 8259 strict, so a
-    non-finite number (a failed solve's NaN) is written as ``null``."""
-    return json.dumps(_finite(obj), indent=indent, allow_nan=False)
-
-
-def _finite(obj):
-    if isinstance(obj, dict):
-        return {str(k): _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _finite(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _finite(obj.item())
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    return obj
+    """The one JSON encoding of every result (stdout, case files): `hybrid_casadi.jsonio.dumps`,
+    RFC 8259 strict, so a non-finite number (a failed solve's NaN) is written as ``null``."""
+    return dumps(obj, indent=indent)
 
 
 @dataclass(frozen=True)
