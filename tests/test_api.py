@@ -130,8 +130,9 @@ def test_new_user_script_runs():
 
 def test_scripts_use_the_facade_not_the_internals_for_dispatch():
     """The model dispatch lives in one place (`hybrid_casadi.api`)."""
-    src = (ROOT / "hybrid_casadi" / "cli.py").read_text()
-    assert "statics import forward_result" not in src and "closedform import forward_result" not in src
+    for path in [ROOT / "hybrid_casadi" / "cli.py", *(ROOT / "hybrid_casadi" / "commands").glob("*.py")]:
+        src = path.read_text()
+        assert "statics import forward_result" not in src and "closedform import forward_result" not in src
     p = replace(hc.load_problem(PAPER), name="x")
     assert hc.forward(p, model="closed-form").model == "closed-form"
 

@@ -266,8 +266,8 @@ def test_jsonio_dumps_is_strict_and_converts_numpy():
 
 
 def test_cli_emit_writes_strict_json():
-    code = ("from hybrid_casadi.cli import _emit; "
-            "_emit({'x': float('nan'), 'y': [float('inf'), 1.0]}, True, None)")
+    code = ("from hybrid_casadi.commands import emit; from hybrid_casadi import ForwardResult; "
+            "emit(ForwardResult({'x': float('nan'), 'y': [float('inf'), 1.0]}), True, None)")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert strict_json(res.stdout) == {"x": None, "y": [None, 1.0]}
 
@@ -275,7 +275,7 @@ def test_cli_emit_writes_strict_json():
 def test_no_bare_json_dumps_left_in_the_package():
     """Every JSON output goes through jsonio (the one json.dumps left hashes a case)."""
     hits = []
-    for path in (ROOT / "hybrid_casadi").glob("*.py"):
+    for path in (ROOT / "hybrid_casadi").rglob("*.py"):
         for line in path.read_text().splitlines():
             if "json.dumps(" in line and path.name != "jsonio.py":
                 hits.append((path.name, line.strip()))
