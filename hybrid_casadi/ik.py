@@ -386,14 +386,19 @@ def outside_reach(problem: Problem, goal) -> str | None:
 
 
 def _unreachable_at_once(problem: Problem, goal, v, model: str, reason: str, seconds: float) -> dict:
-    """The `ik` object of a goal `outside_reach` rules out: no solve, no closest pose."""
+    """The `ik` object of a goal `outside_reach` rules out: no mechanics solve; the closest
+    pose is the closed form's (`closedform._closest`: the nearest tip it reaches with the
+    requested direction), and its distance is the position error."""
+    closest = cf._closest(problem, goal, v) | {"model": "closed-form"}
     return {"model": model, "status": "unreachable", "reason": reason,
             "goal": goal.tolist(), "direction": v.tolist(),
-            "tendon_tensions": None, "base_rotation": None, "field_direction": None,
+            "tendon_tensions": closest["tendon_tensions"], "base_rotation": closest["base_rotation"],
+            "field_direction": closest["field_direction"],
             "magnet": {"position": list(problem.magnet.position) if problem.magnet else None,
                        "direction": list(problem.magnet.direction) if problem.magnet else None},
-            "tip": None, "tip_direction": None, "position_error": None, "direction_error": None,
-            "stable": None, "forward": None, "closest": None, "attempts": 0,
+            "tip": closest["tip"], "tip_direction": closest["tip_direction"],
+            "position_error": closest["distance"], "direction_error": 0.0,
+            "stable": None, "forward": None, "closest": closest, "attempts": 0,
             "solver": {"status": "not solved (outside the reachable set)", "iterations": 0,
                        "seconds": seconds, "max_violation": None},
             "units": {"length": "m", "angle": "rad", "force": "N"}}

@@ -20,14 +20,17 @@ tube.outer_diameter, tube.inner_diameter         1e-6 .. 1 (ID >= 0)  m
 tube.youngs_modulus, tube.shear_modulus          1 .. 1e13            Pa
 tube.density                                     0 .. 1e5             kg/m^3
 tube.precurvature (each component)               |u| <= 1e4           1/m
-tube.base_position, magnet.position (each)       |x| <= 100           m
+tube.base_position (each)                        |x| <= 100           m
+magnet.position (each; far = a uniform field)    |x| <= 1e4           m
 tube.base_rotation, tube.tendons.*.angle         |a| <= 1000          rad
 tube.tendons.*.offset                            0 .. 1               m
 tube.tendons.*.tension, ik.max_tension           0 .. 1e5             N
 tube.tendons (count)                             <= 16
 chain.ball_diameter                              1e-6 .. 1            m
 chain.ball_mass                                  0 .. 10              kg
-chain.remanence, magnet.remanence                0 .. 10              T
+chain.remanence                                  0 .. 10              T
+magnet.remanence (an equivalent value for a far,  0 .. 1e18            T
+  uniform-field source; real magnets < 1.5 T)
 chain.total_balls (extended_balls <= total)      0 .. 100
 magnet.diameter, magnet.length                   1e-6 .. 10           m
 environment.gravity (each component)             |g| <= 1e4           m/s^2
@@ -196,8 +199,8 @@ LIMITS: dict[str, tuple[float | None, float, str]] = {
     "chain.remanence": (None, 10.0, "T"),
     "chain.total_balls": (None, MAX_BALLS, ""),
     "chain.extended_balls": (None, MAX_BALLS, ""),
-    "magnet.position": (None, 100.0, "m"),
-    "magnet.remanence": (None, 10.0, "T"),
+    "magnet.position": (None, 1e4, "m"),  # far magnets make uniform-field tests
+    "magnet.remanence": (None, 1e18, "T"),  # numerical bound: a far "magnet" makes a uniform field
     "magnet.diameter": (1e-6, 10.0, "m"),
     "magnet.length": (1e-6, 10.0, "m"),
     "environment.gravity": (None, 1e4, "m/s^2"),
