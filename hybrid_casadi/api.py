@@ -223,3 +223,78 @@ def sweep(problem: Problem, axes: Mapping[str, Sequence], model: str = "sequenti
         data["case"] = {"index": len(results), "inputs": values, "model": model}
         results.append(ForwardResult(data))
     return results
+
+
+def export_vtk(result: ForwardResult | dict, path, problem: Problem | None = None):
+    """Write a solved robot for VTK tools (ParaView, PyVista): legacy ASCII PolyData.
+
+    The centreline as a polyline and the ball centres as vertices (and a polyline), with
+    point data ``radius`` (m), ``kind`` (0 tube, 1 ball inside, 2 extended ball),
+    ``arc_length`` (m) and the vector ``dipole``; world frame, m. No vtk dependency
+    (`hybrid_casadi.plots.export`).
+
+    Parameters
+    ----------
+    result : ForwardResult or dict
+        A `forward` result (any model).
+    path : str or Path
+        The file, ending in ``.vtk``.
+    problem : Problem, optional
+        For the tube and ball radii and which balls are inside the tube (without it: tube
+        radius 0, ball radius from the ball spacing, every ball extended).
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib, hybrid_casadi as hc
+    >>> p = hc.load_problem("problems/paper.toml", ["tube.tendons.0.tension=13.734"])
+    >>> r = hc.forward(p, model="closed-form")
+    >>> f = hc.export_vtk(r, pathlib.Path(tempfile.mkdtemp()) / "robot.vtk", problem=p)
+    >>> f.read_text().splitlines()[:5]
+    ['# vtk DataFile Version 3.0', 'hybrid_casadi robot: closed-form model, solved (m)',
+     'ASCII', 'DATASET POLYDATA', 'POINTS 51 double']
+    """
+    from .plots.export import export_vtk as _export
+
+    return _export(result, path, problem)
+
+
+def export_html(result: ForwardResult | dict, problem: Problem, path):
+    """Write an interactive 3-D view of a solved robot as one self-contained HTML page.
+
+    Tube, balls at their true size, dipoles and the external magnet's cylinder at its
+    position, x up as in every figure; the forward JSON object is embedded. Needs plotly,
+    the optional extra: ``pip install "hybrid_casadi[viz]"`` (without it a one-line
+    `ProblemError` says so).
+
+    Parameters
+    ----------
+    result : ForwardResult or dict
+        A `forward` result (any model).
+    problem : Problem
+        The problem it was solved for.
+    path : str or Path
+        The file, ending in ``.html``.
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib, hybrid_casadi as hc
+    >>> p = hc.load_problem("problems/paper.toml", ["tube.tendons.0.tension=13.734"])
+    >>> r = hc.forward(p, model="closed-form")
+    >>> out = pathlib.Path(tempfile.mkdtemp()) / "robot.html"
+    >>> # skipped: needs the optional extra (plotly)
+    >>> hc.export_html(r, p, out).name  # doctest: +SKIP
+    'robot.html'
+    """
+    from .plots.export import export_html as _export
+
+    return _export(result, problem, path)
