@@ -241,7 +241,7 @@ def export_vtk(result: ForwardResult | dict, path, problem: Problem | None = Non
         The file, ending in ``.vtk``.
     problem : Problem, optional
         For the tube and ball radii and which balls are inside the tube (without it: tube
-        radius 0, ball radius from the ball spacing, every ball extended).
+        radius 0, ball radius half the median ball spacing, every ball extended).
 
     Returns
     -------

@@ -18,8 +18,9 @@ def run(args) -> int:
     problem = api.load_problem(args.problem, args.overrides)
     result = api.workspace(problem)
     if args.plot:
-        from ..plots import plot_workspace
+        from ..plots import plot_workspace, use_file_backend
 
+        use_file_backend()
         plot_workspace(problem, args.plot)
     emit(result, args.json, summarize_workspace)
     return EXIT_OK

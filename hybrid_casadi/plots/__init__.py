@@ -16,7 +16,7 @@ import importlib
 
 _NAMES = {"plot_robot": "robot", "plot_view": "robot", "draw_3d": "robot", "_draw_view": "robot",
           "plot_workspace": "workspace", "plot_case": "batch", "plot_summary": "batch",
-          "export_vtk": "export", "export_html": "export", "read_vtk": "export",
+          "export_vtk": "export", "export_html": "export", "use_file_backend": "robot",
           "VIEWS": "views", "View": "views", "get_view": "views"}
 
 __all__ = sorted(n for n in _NAMES if not n.startswith("_"))

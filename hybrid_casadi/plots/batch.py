@@ -230,12 +230,12 @@ def plot_summary(batch, records: dict, path=None, model: str = "", *, fig=None,
                     ax.set_yticklabels([])
                 if r != n_rows - 1:
                     ax.set_xticklabels([])
-    if own:
-        n_ok = sum(1 for x in records.values() if x.get("status") == "solved")
-        fig.suptitle(f"{batch.path.name}: {model} model, {n_ok} of {len(batch.cases)} cases "
-                     "solved (side: z right, x up, +y towards the viewer; front: looking along "
-                     "+z, y right, x up)", fontsize=10, y=0.997)
-        if first_key:
-            _legend(fig, first_key, first_vals)
+    # the title and the legend, also in a given figure
+    n_ok = sum(1 for x in records.values() if x.get("status") == "solved")
+    fig.suptitle(f"{batch.path.name}: {model} model, {n_ok} of {len(batch.cases)} cases "
+                 "solved (side: z right, x up, +y towards the viewer; front: looking along "
+                 "+z, y right, x up)", fontsize=10, y=0.997)
+    if first_key:
+        _legend(fig, first_key, first_vals)
     save(fig, path, dpi)
     return fig

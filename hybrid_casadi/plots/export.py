@@ -53,9 +53,9 @@ def _geometry(result, problem) -> dict:
         tube_r = 0.5 * problem.tube.outer_diameter
         ball_r = 0.5 * problem.chain.ball_diameter if problem.chain is not None else 0.0
         n_in = problem.chain.inside_balls if problem.chain is not None else 0
-    else:  # balls never overlap and neighbours touch: the least spacing is the diameter
+    else:  # neighbouring balls touch: their typical spacing is the diameter
         tube_r = 0.0
-        ball_r = (0.5 * float(np.min(np.linalg.norm(np.diff(balls, axis=0), axis=1)))
+        ball_r = (0.5 * float(np.median(np.linalg.norm(np.diff(balls, axis=0), axis=1)))
                   if len(balls) > 1 else 0.0)
         n_in = 0
     kinds = [VTK_KINDS["inside"] if k < n_in else VTK_KINDS["extended"] for k in range(len(balls))]
@@ -74,8 +74,9 @@ def export_vtk(result, path, problem=None) -> Path:
         The file, ending in ``.vtk``.
     problem : Problem, optional
         For the tube's outer radius, the ball radius and which balls are inside the tube.
-        Without it the tube's radius is written as 0, the ball radius as half the least
-        distance between neighbouring ball centres and every ball as extended.
+        Without it the tube's radius is written as 0, the ball radius as half the median
+        distance between neighbouring ball centres (touching balls) and every ball as
+        extended.
 
     Returns
     -------
@@ -228,3 +229,24 @@ def embedded_result(html: str) -> dict:
     tag = '<script type="application/json" id="hybrid-casadi-result">'
     start = html.index(tag) + len(tag)
     return json.loads(html[start:html.index("</script>", start)].replace("<\\/", "</"))
+
+
+EXPORT_SUFFIXES = (".vtk", ".html")
+
+
+def check_export_path(path) -> Path:
+    """`forward --export FILE`: a ``.vtk`` or ``.html`` file in an existing directory
+    (checked before the solve; a `ProblemError` otherwise)."""
+    p = Path(path)
+    if p.suffix.lower() not in EXPORT_SUFFIXES:
+        raise ProblemError(f"--export: {p}: the file name must end in .vtk (VTK PolyData) or "
+                           ".html (interactive 3-D view)")
+    return _check_path(p, p.suffix.lower())
+
+
+def export(result, problem, path) -> Path:
+    """Write `result` as VTK or HTML, by the extension of `path`."""
+    p = check_export_path(path)
+    if p.suffix.lower() == ".vtk":
+        return export_vtk(result, p, problem)
+    return export_html(result, problem, p)

@@ -24,6 +24,14 @@ def _data(result) -> dict:
     return getattr(result, "data", result)
 
 
+def use_file_backend() -> None:
+    """Select matplotlib's Agg backend (files only, no window): called by the command line
+    before it draws; never on import, so a notebook keeps its own backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+
 def new_figure(path, **kw):
     """A figure for a file (`path` given: pyplot-free, any backend) or for the screen."""
     if path is not None:
