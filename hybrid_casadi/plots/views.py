@@ -236,26 +236,33 @@ def draw_magnet(ax, magnet, view: str | View, box, tip=None, scale: float = 1e3,
                     f"{c[int(np.argmax(np.abs(v.toward)))]:.0f} mm)",
                     ha="center", va="bottom", fontsize=fontsize, color=MAGNET_COLOR)
         return True
-    # off the axes: an arrow at the edge towards the magnet's centre
+    # off the axes: an arrow at the edge towards the magnet's centre (compact: low right)
     x0, x1 = ax.get_xlim()
     y0, y1 = ax.get_ylim()
-    mid = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
-    w = v.project(c) - mid
-    u = np.array([w[0] / (x1 - x0), w[1] / (y1 - y0)])  # axes-fraction direction
+    cf = np.array([((v.project(c)[0]) - x0) / (x1 - x0), (v.project(c)[1] - y0) / (y1 - y0)])
+    anchor = np.array([0.5, 0.5]) if detail else np.array([0.86, 0.1])
+    u = cf - anchor  # axes-fraction direction
     if np.linalg.norm(u) < 1e-12:
         u = np.array([1.0, 0.0])
-    u = u / np.abs(u).max()  # onto the unit box's edge
-    head = 0.5 + 0.46 * u
-    tail = 0.5 + 0.34 * u
+    if detail:
+        u = u / np.abs(u).max()  # onto the unit box's edge
+        head, tail = anchor + 0.46 * u, anchor + 0.34 * u
+    else:
+        u = u / np.linalg.norm(u)
+        head, tail = anchor + 0.1 * u, anchor - 0.06 * u
     ax.annotate("", xy=head, xytext=tail, xycoords="axes fraction",
                 arrowprops={"arrowstyle": "-|>", "color": MAGNET_COLOR, "lw": 1.6}, zorder=7)
     text = "magnet" if detail else ""
     if tip is not None:
         dist = float(np.linalg.norm(np.asarray(magnet.position, float) - np.asarray(tip, float)))
         text += f" {dist * 1e3:.0f} mm\nfrom tip" if detail else f"{dist * 1e3:.0f} mm"
-    ha = "right" if u[0] > 0.3 else ("left" if u[0] < -0.3 else "center")
-    va = "top" if u[1] > 0.3 else ("bottom" if u[1] < -0.3 else "bottom")
-    ty = tail[1] - 0.03 if va == "top" else tail[1] + 0.03
-    ax.text(tail[0], ty, text + (f", dipole {name}" if detail else ""), transform=ax.transAxes,
-            fontsize=fontsize, color=MAGNET_COLOR, ha=ha, va=va, zorder=0.5)
+    if detail:
+        ha = "right" if u[0] > 0.3 else ("left" if u[0] < -0.3 else "center")
+        va = "top" if u[1] > 0.3 else "bottom"
+        pos = (tail[0], tail[1] - 0.03 if va == "top" else tail[1] + 0.03)
+        text += f", dipole {name}"
+    else:
+        ha, va, pos = "center", "bottom", (anchor[0], anchor[1] + 0.04)
+    ax.text(*pos, text, transform=ax.transAxes, fontsize=fontsize, color=MAGNET_COLOR, ha=ha,
+            va=va, zorder=0.5)
     return False
