@@ -14,13 +14,14 @@ import sys
 import numpy as np
 import pytest
 from helpers import ROOT
+from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 
 import hybrid_casadi as hc
 from hybrid_casadi.closedform import forward_result
 from hybrid_casadi.plots import plot_robot, plot_view, plot_workspace
 from hybrid_casadi.plots.batch import axis_label, plot_case, plot_summary
-from hybrid_casadi.plots.views import VIEWS, cylinder_outline, draw_magnet
+from hybrid_casadi.plots.views import MAGNET_COLOR, VIEWS, cylinder_outline, draw_magnet
 
 PAPER = str(ROOT / "problems" / "paper.toml")
 
@@ -106,9 +107,13 @@ def test_magnet_outline_and_dipole_markers_tell_the_sign(bent):
     outline = ax_in.patches[0].get_xy()
     assert np.ptp(outline, 0) == pytest.approx([76.2, 76.2], abs=0.1)  # seen end-on: D x D
     assert len(ax_in.lines) == len(ax_out.lines) + 2  # the cross's two strokes
-    dots = [q for q in ax_out.patches if q.get_facecolor()[:3] != (1.0, 1.0, 1.0)
-            and hasattr(q, "radius")]
-    assert dots, "no dot for a dipole out of the page"
+
+    def dots(ax):  # filled discs of the magnet's colour
+        return [q for q in ax.patches if hasattr(q, "radius") and q.get_fill()
+                and q.get_facecolor()[3] > 0 and np.allclose(q.get_facecolor()[:3],
+                                                             to_rgb(MAGNET_COLOR))]
+
+    assert len(dots(ax_out)) == 1 and not dots(ax_in)
     # front view, dipole +y: in the page, the cylinder seen from its side, L wide and D high
     ax_y, fit_y = _magnet_draw(p, (0.0, 1.0, 0.0), "front")
     assert fit_y and np.ptp(ax_y.patches[0].get_xy(), 0) == pytest.approx([38.1, 76.2], abs=0.1)

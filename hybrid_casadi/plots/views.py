@@ -98,13 +98,14 @@ def label_axes(ax, view: str | View, unit: str = "mm", title: str | None = None,
 
 
 def depth_marker(ax, xy, sign: float, size: float, color="k", lw: float = 0.9,
-                 zorder: float = 6, transform=None) -> None:
-    """A circled dot (sign > 0: towards the viewer) or circled cross (sign < 0), radius `size`."""
+                 zorder: float = 6, transform=None, fill: str = "white") -> None:
+    """A circled dot (sign > 0: towards the viewer) or circled cross (sign < 0), radius `size`
+    (`fill`: the circle's face colour, "none" to see through it)."""
     from matplotlib.patches import Circle
 
     kw = {} if transform is None else {"transform": transform}
     x, y = xy
-    ax.add_patch(Circle((x, y), size, fc="white", ec=color, lw=lw, zorder=zorder, **kw))
+    ax.add_patch(Circle((x, y), size, fc=fill, ec=color, lw=lw, zorder=zorder, **kw))
     if sign > 0:
         ax.add_patch(Circle((x, y), 0.28 * size, fc=color, ec=color, lw=0, zorder=zorder + 0.1,
                             **kw))
@@ -130,7 +131,8 @@ def direction_glyph(ax, xy, direction, view: str | View, size: float, color="k",
                     arrowprops={"arrowstyle": "-|>", "color": color, "lw": lw,
                                 "shrinkA": 0, "shrinkB": 0}, zorder=zorder)
     else:
-        depth_marker(ax, xy, v.depth(d), 0.35 * size, color=color, zorder=zorder, **kw)
+        depth_marker(ax, xy, v.depth(d), 0.35 * size, color=color, zorder=zorder, fill="none",
+                     **kw)
 
 
 def vector_name(direction) -> str:
