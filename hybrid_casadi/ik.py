@@ -326,7 +326,17 @@ def ik_result(problem: Problem, goal, direction, model: str = "sequential",
     The cold starts of `START_VARIANTS` are tried in turn (after the warm start, with
     `warm`) until one reproduces the goal; otherwise the attempt closest to the goal is
     reported as unreachable (or failed), with the reasons."""
+    from . import statics
+    from .outputs import complete_ik
+
     t0 = time.perf_counter()
+    built = set(_CACHE), set(statics._CACHE)
+
+    def done(out: dict) -> dict:
+        build = (sum(m.build_seconds for k, m in _CACHE.items() if k not in built[0])
+                 + sum(m.build_seconds for k, m in statics._CACHE.items() if k not in built[1]))
+        return complete_ik(out, problem, build)
+
     goal = np.asarray(goal, float)
     v = np.asarray(direction, float)
     if not (np.all(np.isfinite(goal)) and np.all(np.isfinite(v))) or not np.any(v):
@@ -335,7 +345,7 @@ def ik_result(problem: Problem, goal, direction, model: str = "sequential",
     v = v / np.linalg.norm(v)
     outside = outside_reach(problem, goal) if problem.has_chain and problem.magnet else None
     if outside is not None:  # known before any solve: answer at once
-        return _unreachable_at_once(problem, goal, v, model, outside, time.perf_counter() - t0)
+        return done(_unreachable_at_once(problem, goal, v, model, outside, time.perf_counter() - t0))
     n_starts = len(START_VARIANTS) if max_starts is None else max(1, max_starts)
     plans = ([(True, 0)] if warm else []) + [(False, k) for k in range(n_starts)]
     best, tried = None, 0
@@ -352,7 +362,7 @@ def ik_result(problem: Problem, goal, direction, model: str = "sequential",
     best["attempts"] = tried
     if best["status"] != "solved":
         best["reason"] = _unreachable_reason(problem, goal, v, best)
-    return best
+    return done(best)
 
 
 def outside_reach(problem: Problem, goal) -> str | None:

@@ -13,6 +13,7 @@ import scipy.sparse as sp
 
 from .accuracy import tip_error_estimate
 from .nlp import HybridStructure, Mechanics, chain_parameters, structure_for
+from .outputs import complete_forward, internal_loads
 from .packing import Pack
 from .params import Problem
 from .rotations import quat_to_rot_np
@@ -431,10 +432,15 @@ def forward_result(problem: Problem, model: str = "sequential", starts: int | No
                    warm: bool = False) -> dict:
     """Solve and return the `forward` object of docs/interface.md (plain JSON types)."""
     t0 = time.perf_counter()
+    built = set(_CACHE)
     with ipopt_print_level(problem.solver.print_level):
         fm, rep, p, nodes_s = solve_forward(problem, model, starts, warm)
     seconds = time.perf_counter() - t0
-    return result_object(problem, model, fm, rep, p, nodes_s, seconds)
+    build = sum(m.build_seconds for k, m in _CACHE.items() if k not in built)
+    result = result_object(problem, model, fm, rep, p, nodes_s, seconds)
+    result["solver"]["build_seconds"] = float(build)
+    result["solver"]["solve_seconds"] = float(max(seconds - build, 0.0))
+    return result
 
 
 def _accuracy(problem: Problem, fm: ForwardModel, rep: SolveReport, p, nodes_s) -> tuple[dict, str | None]:
@@ -472,12 +478,21 @@ def result_object(problem, model, fm, rep, p, nodes_s, seconds) -> dict:
     if rep.max_violation > 1e-6:
         reasons.append(f"constraint violation {rep.max_violation:.2e} too large")
     accuracy, inaccurate = _accuracy(problem, fm, rep, p, nodes_s)
+    if fm.structure.model == "sequential":  # the tube's multipliers are variables there
+        costates = fm.var.unpack(rep.x)["tube_lam"]
+    else:
+        costates = np.asarray(rep.lam_g).ravel()[:fm.n_tube_rows]
+    n_int, m_int = internal_loads(costates, node_q, problem.tube.bending_stiffness / problem.tube.length,
+                                  problem.tube.length)
     result = {
         "model": model if problem.has_chain else model,
         "status": "failed" if reasons else ("inaccurate" if inaccurate else "solved"),
         "tube_tip": node_p[:, -1].tolist(),
         "tube_tip_rotation": R_tip.tolist(),
         "centerline": [[float(s), *node_p[:, j].tolist()] for j, s in enumerate(nodes_s)],
+        "frames": quat_to_rot_np(node_q.T).tolist(),
+        "internal_force": n_int.tolist(),
+        "internal_moment": m_int.tolist(),
         "tip": node_p[:, -1].tolist(),
         "tip_direction": R_tip[:, 2].tolist(),
         "energy": {
@@ -531,7 +546,7 @@ def result_object(problem, model, fm, rep, p, nodes_s, seconds) -> dict:
             fm.judge(rep, p)
         result["stable"] = bool(rep.stable)
         result["solver"]["reduced_hessian_min_eigenvalue"] = float(rep.min_eig)
-    return result
+    return complete_forward(result, problem, model)
 
 
 def _pusher_and_clearance(problem: Problem, fm: ForwardModel, out: dict, nodes_s, result: dict) -> None:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..field import dipole_field
+from ..outputs import complete_forward, complete_ik
 from .ik import DIRECTION_OUT_OF_RANGE, REASONS, inverse_kinematics
 from .kernels import (
     _arc_factors,
@@ -148,6 +149,9 @@ def forward_result(problem, *, tensions=None, base_rotation=None, field_directio
         "model": "closed-form", "status": "solved",
         "tube_tip": _floats(tip_p), "tube_tip_rotation": _floats(R),
         "centerline": [[float(s), *map(float, p)] for s, p in zip(s_line, cl, strict=True)],
+        # the body frames of the arc at the centreline points (the tip frame at s = L)
+        "frames": _floats(tube_frame(k * s_line / rb.length, phi, theta)),
+        "internal_force": None, "internal_moment": None,  # the closed form has no mechanics
     }
     energy = {"elastic": 0.5 * problem.tube.bending_stiffness * kap**2 * rb.length}
     g = np.asarray(problem.environment.gravity, dtype=float)
@@ -209,9 +213,10 @@ def forward_result(problem, *, tensions=None, base_rotation=None, field_directio
                      if tensions is None else [float(x) for x in tensions],
                      "base_rotation": float(phi), "bending_angle": float(k)}
     out["warnings"] = _warnings(problem) + out.get("warnings", [])
-    out["solver"] = {"iterations": 0, "seconds": time.perf_counter() - t0,
-                     "max_violation": 0.0, "status": "closed form"}
-    return out
+    seconds = time.perf_counter() - t0
+    out["solver"] = {"iterations": 0, "seconds": seconds, "max_violation": 0.0, "status": "closed form",
+                     "build_seconds": 0.0, "solve_seconds": seconds}
+    return complete_forward(out, problem, "closed-form")
 
 
 def _closest(problem, goal, v) -> dict:
@@ -340,7 +345,7 @@ def ik_result(problem, goal, direction, *, paper_checks=True, prefer="tension") 
             out["closest"] = closest
     out["solver"] = {"iterations": 0, "seconds": time.perf_counter() - t0,
                      "max_violation": 0.0, "status": "closed form"}
-    return out
+    return complete_ik(out, problem)
 
 
 def workspace_result(problem, points=241) -> dict:
