@@ -33,6 +33,35 @@ def check_model(model: str, allowed: Sequence[str] = MODELS) -> str:
     return model
 
 
+def validate_problem(problem: Problem) -> Problem:
+    """Check a `Problem` exactly as a problem file is checked; return it unchanged.
+
+    Every solve calls this at its entry, so parameters built in Python (e.g.
+    ``dataclasses.replace(problem.tube, length=-0.1)``) fail with the same one-line
+    `ProblemError` as the file would, instead of a solver error.
+
+    Examples
+    --------
+    >>> import dataclasses, hybrid_casadi as hc
+    >>> p = hc.load_problem("problems/paper.toml")
+    >>> bad = dataclasses.replace(p, tube=dataclasses.replace(p.tube, length=-0.1))
+    >>> hc.forward(bad)
+    Traceback (most recent call last):
+    ...
+    hybrid_casadi.validation.ProblemError: problems/paper.toml: tube.length: must be > 0, got -0.1
+    """
+    if not isinstance(problem, Problem):
+        raise ProblemError(f"expected a hybrid_casadi.Problem (from load_problem), got {type(problem).__name__}")
+    from .document import to_document
+    from .validation import check_consistency, validate_document
+
+    source = getattr(problem, "source", None) or "<python>"
+    doc = to_document(problem)
+    validate_document(doc, source)
+    check_consistency(doc, source)
+    return problem
+
+
 def load_problem(path, overrides: Sequence[str] | Mapping[str, object] = ()) -> Problem:
     """Read, override and validate a problem file (TOML, SI units).
 
@@ -67,20 +96,21 @@ def load_problem(path, overrides: Sequence[str] | Mapping[str, object] = ()) -> 
 
 
 def forward_object(problem: Problem, model: str = "sequential", *, starts: int | None = None,
-                   warm: bool = False) -> dict:
+                   warm: bool = False, seed: int = 0) -> dict:
     """The ``forward`` JSON object (plain dict) of one solve; see `forward`."""
     check_model(model)
+    validate_problem(problem)
     if model == "closed-form":
         from .closedform import forward_result
 
         return forward_result(problem)
     from .statics import forward_result
 
-    return forward_result(problem, model=model, starts=starts, warm=warm)
+    return forward_result(problem, model=model, starts=starts, warm=warm, seed=seed)
 
 
 def forward(problem: Problem, model: str = "sequential", *, starts: int | None = None,
-            warm: bool = False) -> ForwardResult:
+            warm: bool = False, seed: int = 0) -> ForwardResult:
     """Forward statics (mechanics models) or kinematics (closed form) of a problem.
 
     Parameters
@@ -94,6 +124,9 @@ def forward(problem: Problem, model: str = "sequential", *, starts: int | None =
         ``solver.starts``).
     warm : bool
         Start from the last solution of the same structure (fast re-solves along a path).
+    seed : int
+        Seeds the random starts 2..K of ``starts`` (start 1 is the closed-form one), so a
+        multi-start run is reproducible; recorded as ``solver.seed``.
 
     Returns
     -------
@@ -113,7 +146,7 @@ def forward(problem: Problem, model: str = "sequential", *, starts: int | None =
     >>> hc.forward(p, model="closed-form").tip.round(4).tolist()  # doctest: +ELLIPSIS
     [...]
     """
-    return ForwardResult(forward_object(problem, model, starts=starts, warm=warm))
+    return ForwardResult(forward_object(problem, model, starts=starts, warm=warm, seed=seed))
 
 
 def inverse(problem: Problem, goal, direction, model: str = "sequential", *,
@@ -152,6 +185,7 @@ def inverse(problem: Problem, goal, direction, model: str = "sequential", *,
     ('solved', 9.0, True)
     """
     check_model(model)
+    validate_problem(problem)
     if model == "closed-form":
         from .closedform import ik_result
 
@@ -173,6 +207,7 @@ def workspace(problem: Problem) -> WorkspaceResult:
     """
     from .closedform import workspace_result
 
+    validate_problem(problem)
     return WorkspaceResult(workspace_result(problem))
 
 

@@ -25,10 +25,13 @@ Outputs in `--out DIR` (SI units: m, s; percentages in %):
   (`tube` = l_t, `total` = l_t + n d). A case whose parameters are invalid or whose solve
   raised is a JSON with `status: "failed"` and a `reason`.
 - `cases.csv`: one row per case (`pending` for a case not finished yet), columns `case`,
-  one per axis (named by the axis path; vectors written `[0, 1, 0]`), `status`,
-  `tube_tip_proxy_x/y/z`, `tip_x/y/z` (m), `iterations`, `seconds` (wall time of the case,
-  including the NLP build for the first case of a structure), `reason`. Units in
-  `cases.units.json`.
+  one per axis (named by the axis path; a vector axis one column per component,
+  `PATH_x/_y/_z`), `status`, `tube_tip_proxy_x/y/z`, `tube_tip_x/y/z`, `tip_x/y/z` (m),
+  `tip_direction_x/y/z` (unit), `stable` (`true`/`false`, empty when not judged),
+  `iterations`, `seconds` (wall time of the case, including the NLP build for the first case
+  of a structure), `reason`. Units in `cases.units.json`.
+- `manifest.json`: versions, git revision, command line, SHA-256 of the batch, base and
+  measured files, start and end time (`hybrid_casadi.manifest`).
 - with `--measured CSV`: `errors.csv` (`tube_error`, `total_error` in m,
   `tube_error_pct`, `total_error_pct` in %; units in `errors.units.json`) and `table.md`
   (the paper's Table I).
@@ -75,6 +78,8 @@ from .validation import ProblemError
 
 MAX_CASES = 10_000
 """Most cases a batch may have without `allow_large` (at about 1 s per case: 3 hours)."""
+PROGRESS_EVERY = 5.0
+"""Seconds between progress lines on stderr when it is not a terminal (`hybrid_casadi.log`)."""
 MEASURED_LIMIT = 10.0
 """Largest admissible magnitude of a measured coordinate (m)."""
 
@@ -82,11 +87,16 @@ BATCH_KEYS = ("base", "axes", "set", "name", "description")
 MEASURED_COLUMNS = ("case", "tube_tip_proxy_x", "tube_tip_proxy_y", "tube_tip_proxy_z",
                     "tip_x", "tip_y", "tip_z")
 RESULT_COLUMNS = ("status", "tube_tip_proxy_x", "tube_tip_proxy_y", "tube_tip_proxy_z",
-                  "tip_x", "tip_y", "tip_z", "iterations", "seconds", "reason")
+                  "tube_tip_x", "tube_tip_y", "tube_tip_z", "tip_x", "tip_y", "tip_z",
+                  "tip_direction_x", "tip_direction_y", "tip_direction_z", "stable",
+                  "iterations", "seconds", "reason")
 ERROR_COLUMNS = ("case", "status", "tube_error", "tube_error_pct", "total_error",
                  "total_error_pct", "tube_length", "total_length")
 CASES_UNITS = {"tube_tip_proxy_x": "m", "tube_tip_proxy_y": "m", "tube_tip_proxy_z": "m",
-               "tip_x": "m", "tip_y": "m", "tip_z": "m", "iterations": "1", "seconds": "s",
+               "tube_tip_x": "m", "tube_tip_y": "m", "tube_tip_z": "m",
+               "tip_x": "m", "tip_y": "m", "tip_z": "m", "tip_direction_x": "1", "tip_direction_y": "1",
+               "tip_direction_z": "1", "stable": "true/false (empty: not judged)",
+               "iterations": "1", "seconds": "s",
                "axes": "SI, as in the problem file (N, m, T, ...)"}
 ERRORS_UNITS = {"tube_error": "m", "total_error": "m", "tube_error_pct": "%",
                 "total_error_pct": "%", "tube_length": "m", "total_length": "m"}
@@ -285,21 +295,49 @@ def solve_case(task: tuple) -> dict:
 
 
 # ---------------------------------------------------------------------- files
+_XYZ = ("x", "y", "z")
+
+
+def axis_columns(axes: dict) -> list[str]:
+    """CSV columns of the axes: a scalar axis is one column named by its path, a vector axis
+    one column per component, ``PATH_x``, ``PATH_y``, ``PATH_z`` (``PATH_0``, ... beyond 3)."""
+    cols = []
+    for key, values in axes.items():
+        first = values[0] if len(values) else None
+        if isinstance(first, list):
+            n = len(first)
+            cols += [f"{key}_{_XYZ[i] if n <= 3 else i}" for i in range(n)]
+        else:
+            cols.append(key)
+    return cols
+
+
+def _axis_cells(inputs: dict) -> dict:
+    cells = {}
+    for key, v in inputs.items():
+        if isinstance(v, list):
+            n = len(v)
+            cells.update({f"{key}_{_XYZ[i] if n <= 3 else i}": format_value(x) for i, x in enumerate(v)})
+        else:
+            cells[key] = format_value(v)
+    return cells
+
+
 def csv_row(case: Case, record: dict | None) -> dict:
     row = {"case": case.index}
-    row.update({k: format_value(v) for k, v in case.inputs.items()})
+    row.update(_axis_cells(case.inputs))
     if record is None:
         row.update(dict.fromkeys(RESULT_COLUMNS, ""))
         row["status"] = "pending"
         return row
-    proxy = record.get("tube_tip_proxy") or [None] * 3
-    tip = record.get("tip") or [None] * 3
     solver = record.get("solver") or {}
+    stable = record.get("stable")
+    row.update({"status": record.get("status", "failed"),
+                "stable": "" if stable is None else format_value(bool(stable))})
+    for key in ("tube_tip_proxy", "tube_tip", "tip", "tip_direction"):
+        v = record.get(key) or [None] * 3
+        row.update({f"{key}_{c}": num(x) for c, x in zip(_XYZ, v, strict=True)})
     row.update({
-        "status": record.get("status", "failed"),
-        "tube_tip_proxy_x": num(proxy[0]), "tube_tip_proxy_y": num(proxy[1]),
-        "tube_tip_proxy_z": num(proxy[2]),
-        "tip_x": num(tip[0]), "tip_y": num(tip[1]), "tip_z": num(tip[2]),
         "iterations": solver.get("iterations", ""),
         "seconds": num(record.get("case", {}).get("seconds")),
         "reason": record.get("reason", ""),
@@ -316,7 +354,7 @@ def _csv_text(columns, rows) -> str:
 
 
 def write_cases_csv(out: Path, batch: Batch, records: dict) -> None:
-    columns = ["case", *batch.axes, *RESULT_COLUMNS]
+    columns = ["case", *axis_columns(batch.axes), *RESULT_COLUMNS]
     rows = [csv_row(c, records.get(c.index)) for c in batch.cases]
     write_atomic(out / "cases.csv", _csv_text(columns, rows))
 
@@ -615,6 +653,11 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
         write_json(out / "cases.units.json", CASES_UNITS)
     except OSError as exc:
         raise ProblemError(f"--out: {out}: cannot write there ({exc.strerror or exc})") from None
+    from .log import Progress
+    from .manifest import Manifest
+
+    manifest = Manifest(files=[batch_path, batch.base_path, measured])
+    manifest.write(out, finished=False)  # a killed batch still says what produced its files
     t_start = time.perf_counter()
 
     records = {} if force else _current(out, batch, model)
@@ -631,12 +674,16 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
 
     by_index = batch.cases  # case k is batch.cases[k], made on demand
     plotter = _CasePlotter(out, batch) if plots else None
+    # under nohup or a scheduler (stderr not a terminal): a line every PROGRESS_EVERY seconds
+    lines = Progress(len(batch.cases), len(reused), every=PROGRESS_EVERY,
+                     enabled=progress and not sys.stderr.isatty())
 
     def finish(record: dict) -> None:
         index = record["case"]["index"]
         write_json(out / f"{batch.name(index)}.json", record)
         records[index] = record
         write_cases_csv(out, batch, records)
+        lines.update(failed=record.get("status") != "solved")
         if plotter is not None:
             plotter.case(by_index[index], record)
         interrupts.check()  # a signal CasADi swallowed during the case stops the batch here
@@ -681,6 +728,8 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
                 for pool in pools:
                     pool.shutdown(wait=True, cancel_futures=True)
 
+    if todo:
+        lines.close()
     # rebuild from the per-case files, so the CSV always matches what is on disk
     records = _current(out, batch, model)
     write_cases_csv(out, batch, records)
@@ -710,6 +759,7 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
 
         plot_summary(batch, records, out / "summary.png", model)
         summary["summary_plot"] = str(out / "summary.png")
+    manifest.write(out)
     if echo:
         print(summary["text"])
         n_f = len(summary["failed"])

@@ -39,8 +39,15 @@ def _command(name: str):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="hybrid-casadi", description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    from . import __version__
+    from .commands import EXIT_CODES, HelpFormatter, add_verbosity
+
+    p = _Parser(prog="hybrid-casadi", description=__doc__.splitlines()[0], epilog=EXIT_CODES,
+                formatter_class=HelpFormatter)
+    p.add_argument("--version", action="version", version=f"hybrid-casadi {__version__}")
+    add_verbosity(p)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser,
+                           metavar="{" + ",".join(COMMANDS) + "}")
     for name in COMMANDS:
         _command(name).register(sub)
     return p
@@ -49,6 +56,9 @@ def _parser() -> argparse.ArgumentParser:
 def run(argv: list[str] | None = None) -> int:
     """Parse ``argv`` and run the subcommand; returns its exit status (errors raise)."""
     args = _parser().parse_args(argv)
+    from .log import setup
+
+    setup(getattr(args, "verbose", 0), getattr(args, "quiet", False))
     return _command(args.command).run(args)
 
 

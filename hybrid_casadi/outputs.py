@@ -34,7 +34,7 @@ ENERGY_KEYS = ("elastic", "tendon", "gravitational", "loads", "magnetic", "magne
 SOLVER_KEYS = ("status", "iterations", "seconds", "build_seconds", "solve_seconds", "max_violation",
                "ipopt_seconds", "chain_presolve_iterations", "orthonormality_error",
                "quaternion_norm_error", "discretisation_error", "discretisation_tolerance", "nodes",
-               "reduced_hessian_min_eigenvalue")
+               "reduced_hessian_min_eigenvalue", "seed")
 
 FORWARD_UNITS = {
     # kinds (kept from earlier versions)
@@ -59,7 +59,7 @@ FORWARD_UNITS = {
     "solver.max_violation": "1 (scaled residual)", "solver.chain_presolve_iterations": "1",
     "solver.orthonormality_error": "1", "solver.quaternion_norm_error": "1",
     "solver.discretisation_error": "m", "solver.discretisation_tolerance": "m", "solver.nodes": "1",
-    "solver.reduced_hessian_min_eigenvalue": "1 (scaled by E I / L)",
+    "solver.reduced_hessian_min_eigenvalue": "1 (scaled by E I / L)", "solver.seed": "1",
     "lengths.tube": "m", "lengths.total": "m", "lengths.extended_balls": "1",
     "case.index": "1", "case.seconds": "s",
 }

@@ -429,17 +429,19 @@ def _load_qref(fm: ForwardModel, x, p, structure) -> np.ndarray:
 
 # ---------------------------------------------------------------------- result object
 def forward_result(problem: Problem, model: str = "sequential", starts: int | None = None,
-                   warm: bool = False) -> dict:
-    """Solve and return the `forward` object of docs/interface.md (plain JSON types)."""
+                   warm: bool = False, seed: int = 0) -> dict:
+    """Solve and return the `forward` object of docs/interface.md (plain JSON types).
+    ``seed`` seeds the random starts 2..K of ``starts`` (start 1 is the closed-form one)."""
     t0 = time.perf_counter()
     built = set(_CACHE)
     with ipopt_print_level(problem.solver.print_level):
-        fm, rep, p, nodes_s = solve_forward(problem, model, starts, warm)
+        fm, rep, p, nodes_s = solve_forward(problem, model, starts, warm, seed=int(seed))
     seconds = time.perf_counter() - t0
     build = sum(m.build_seconds for k, m in _CACHE.items() if k not in built)
     result = result_object(problem, model, fm, rep, p, nodes_s, seconds)
     result["solver"]["build_seconds"] = float(build)
     result["solver"]["solve_seconds"] = float(max(seconds - build, 0.0))
+    result["solver"]["seed"] = int(seed)
     return result
 
 

@@ -81,11 +81,13 @@ def test_cli_closed_form_outputs(tmp_path):
     assert res.returncode == 0, res.stderr
     rows = read_csv(out / "cases.csv")
     assert list(rows[0]) == ["case", "tube.tendons.0.tension", "chain.extended_balls",
-                             "magnet.direction", "status", "tube_tip_proxy_x", "tube_tip_proxy_y",
-                             "tube_tip_proxy_z", "tip_x", "tip_y", "tip_z", "iterations",
-                             "seconds", "reason"]
+                             "magnet.direction_x", "magnet.direction_y", "magnet.direction_z",
+                             "status", "tube_tip_proxy_x", "tube_tip_proxy_y", "tube_tip_proxy_z",
+                             "tube_tip_x", "tube_tip_y", "tube_tip_z", "tip_x", "tip_y", "tip_z",
+                             "tip_direction_x", "tip_direction_y", "tip_direction_z", "stable",
+                             "iterations", "seconds", "reason"]
     assert [int(r["case"]) for r in rows] == list(range(24))
-    assert rows[5]["magnet.direction"] == "[0, -1, 0]"
+    assert [rows[5][f"magnet.direction_{c}"] for c in "xyz"] == ["0", "-1", "0"]
     assert rows[5]["chain.extended_balls"] == "8" and rows[23]["tube.tendons.0.tension"] == "13.734"
     assert all(r["status"] == "solved" for r in rows)
     units = json.loads((out / "cases.units.json").read_text())

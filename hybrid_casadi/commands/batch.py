@@ -2,19 +2,29 @@
 
 from __future__ import annotations
 
-from . import MODELS
+from . import MODELS, add_parser
+
+EXAMPLES = [
+    "hybrid-casadi batch problems/experiments_24.toml --out out/exp --workers 2",
+    "hybrid-casadi batch problems/experiments_24.toml --out out/exp --measured data/measured_synthetic.csv --plots",
+]
 
 
 def register(sub) -> None:
-    b = sub.add_parser("batch", help="run every case of a batch file")
-    b.add_argument("problem", metavar="BATCH", help="batch file (TOML)")
-    b.add_argument("--model", choices=MODELS, default="sequential")
-    b.add_argument("--out", default="out", metavar="DIR")
-    b.add_argument("--measured", default=None, metavar="CSV")
-    b.add_argument("--workers", type=int, default=1)
+    b = add_parser(sub, "batch", "run every case of a batch file (the paper's 24 experiments, ...)", EXAMPLES)
+    b.add_argument("problem", metavar="BATCH", help="batch file (TOML): base problem, [axes], [set]")
+    b.add_argument("--model", choices=MODELS, default="sequential",
+                   help="closed-form, sequential (the paper's) or coupled")
+    b.add_argument("--out", default="out", metavar="DIR",
+                   help="output directory: case_KK.json, cases.csv, manifest.json, ...")
+    b.add_argument("--measured", default=None, metavar="CSV",
+                   help="measured positions (m; columns case, tube_tip_proxy_x/y/z, tip_x/y/z): "
+                        "writes errors.csv and table.md (Table I)")
+    b.add_argument("--workers", type=int, default=1, metavar="N", help="worker processes")
     b.add_argument("--force", action="store_true", help="recompute finished cases")
-    b.add_argument("--plots", action="store_true", help="write each case's front/side view")
-    b.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")
+    b.add_argument("--plots", action="store_true", help="write each case's front/side view and summary.png")
+    b.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE",
+                   help="override a key of every case (SI units), e.g. solver.nodes=20; repeatable")
     b.add_argument("--allow-large", action="store_true",
                    help="run a batch of more cases than batch.MAX_CASES")
 

@@ -2,25 +2,34 @@
 
 from __future__ import annotations
 
-from . import EXIT_FAILED, EXIT_OK, add_common, emit, starts_count
+from . import EXIT_FAILED, EXIT_OK, add_common, add_parser, add_plot, check_plot_path, emit, starts_count
+
+EXAMPLES = [
+    "hybrid-casadi forward problems/paper.toml --model coupled --set tube.tendons.0.tension=13.734 --json",
+    "hybrid-casadi forward problems/paper.toml --model closed-form --plot robot.png",
+]
 
 
 def register(sub) -> None:
-    f = sub.add_parser("forward", help="forward statics / kinematics")
+    f = add_parser(sub, "forward", "forward statics / kinematics of one problem", EXAMPLES)
     add_common(f)
-    f.add_argument("--starts", type=starts_count, default=None, help="keep the lowest-energy minimum of K starts")
-    f.add_argument("--plot", default=None, metavar="FILE", help="front, side and 3-D views")
+    f.add_argument("--starts", type=starts_count, default=None, metavar="K",
+                   help="keep the lowest-energy minimum of K starts (default: solver.starts of the file)")
+    f.add_argument("--seed", type=int, default=0, metavar="N",
+                   help="seed of the random starts 2..K of --starts (reproducible runs)")
+    add_plot(f, "the front, side and 3-D views")
 
 
 def run(args) -> int:
     from .. import api
     from ..report import summarize_forward
 
+    check_plot_path(args.plot)
     problem = api.load_problem(args.problem, args.overrides)
-    result = api.forward(problem, model=args.model, starts=args.starts)
+    result = api.forward(problem, model=args.model, starts=args.starts, seed=args.seed)
+    emit(result, args.json, summarize_forward)
     if args.plot:
         from ..plots import plot_robot
 
         plot_robot(result.data, problem, args.plot)
-    emit(result, args.json, summarize_forward)
     return EXIT_OK if result.solved else EXIT_FAILED

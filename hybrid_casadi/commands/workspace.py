@@ -2,24 +2,31 @@
 
 from __future__ import annotations
 
-from . import EXIT_OK, add_common, emit
+from . import EXIT_OK, add_common, add_parser, add_plot, check_plot_path, emit
+
+EXAMPLES = [
+    "hybrid-casadi workspace problems/paper.toml --json",
+    "hybrid-casadi workspace problems/paper.toml --plot workspace.png",
+]
 
 
 def register(sub) -> None:
-    w = sub.add_parser("workspace", help="dexterous workspace angle ranges (paper section IV)")
+    w = add_parser(sub, "workspace", "dexterous workspace angle ranges (closed form, paper section IV)",
+                   EXAMPLES)
     add_common(w, models=False)
-    w.add_argument("--plot", default=None, metavar="FILE")
+    add_plot(w, "alpha_M(r) and beta_M(r)")
 
 
 def run(args) -> int:
     from .. import api
     from ..report import summarize_workspace
 
+    check_plot_path(args.plot)
     problem = api.load_problem(args.problem, args.overrides)
     result = api.workspace(problem)
+    emit(result, args.json, summarize_workspace)
     if args.plot:
         from ..plots import plot_workspace
 
         plot_workspace(problem, args.plot)
-    emit(result, args.json, summarize_workspace)
     return EXIT_OK
