@@ -176,3 +176,112 @@ def test_python_built_parameters_are_validated_like_a_file():
         assert "tube.length" in str(exc.value) and "\n" not in str(exc.value)
     with pytest.raises(hc.ProblemError):
         hc.inverse(bad, [0, 0, 0.1], [0, 0, 1], model="closed-form")
+
+
+# ---------------------------------------------------------------- command line
+SUBCOMMANDS = ("forward", "ik", "batch", "workspace")
+
+
+@pytest.mark.parametrize("name", SUBCOMMANDS)
+def test_help_shows_defaults_units_examples_and_exit_codes(name):
+    res = _cli(name, "--help")
+    assert res.returncode == 0
+    text = res.stdout
+    assert "examples:" in text and "exit status:" in text
+    assert "(default: " in text or name == "workspace"  # workspace has no option with a default
+    assert text.count(f"hybrid-casadi {name} ") >= 2  # two examples
+    assert "(default: None)" not in text and "(default: False)" not in text
+    if name != "batch":
+        assert "(default: sequential)" in text or name == "workspace"
+    assert "SI units" in text
+    if name == "ik":
+        assert "X_M Y_M Z_M" in text and ", m, world frame" in text
+    if name == "batch":
+        assert "(default: out)" in text and "(default: 1)" in text
+
+
+def test_version():
+    res = _cli("--version")
+    assert res.returncode == 0 and res.stdout.strip() == f"hybrid-casadi {hc.__version__}"
+
+
+@pytest.mark.parametrize("plot, what", [("robot.txt", "must end in"), ("no/such/dir/robot.png", "does not exist")])
+def test_bad_plot_path_rejected_before_the_solve(plot, what, tmp_path):
+    res = _cli("forward", PAPER, "--model", "coupled", "--plot", str(tmp_path / plot))
+    assert res.returncode == 2 and res.stdout == ""
+    assert what in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_far_goal_gets_a_units_hint():
+    res = _cli("ik", PAPER, "--model", "closed-form", "--goal", "30", "-30", "95", "--direction", "0", "-1", "0.3")
+    assert res.returncode == 3
+    assert "hint:" in res.stderr and "metres" in res.stderr and "times the robot's length" in res.stderr
+    near = _cli("ik", PAPER, "--model", "closed-form", "--goal", "0.03", "-0.03", "0.095",
+                "--direction", "0", "-1", "0.3")
+    assert near.returncode == 0 and "hint" not in near.stderr + near.stdout
+
+
+def test_ik_summary_prints_the_chosen_magnet_pose_and_timing():
+    from hybrid_casadi.report import summarize_ik
+
+    p = hc.load_problem(PAPER)
+    r = hc.inverse(p, [0.03, -0.03, 0.095], [0, -1, 0.3], model="closed-form").data
+    r["magnet"] = {"position": [0.01, -0.02, 0.2], "direction": [0.0, 1.0, 0.0]}
+    text = summarize_ik(r, placed=True)
+    assert "magnet (chosen)" in text and "10.000" in text and "-20.000" in text and "200.000" in text
+    assert "build " in text and "solve " in text
+
+
+def test_forward_summary_splits_build_and_solve():
+    res = _cli("forward", PAPER, "--model", "sequential", "--set", "chain.total_balls=0")
+    assert res.returncode == 0
+    line = next(ln for ln in res.stdout.splitlines() if ln.strip().startswith("time"))
+    assert "build " in line and "(NLP, once per structure)" in line and "solve " in line and "IPOPT" in line
+
+
+def test_seed_makes_multistart_reproducible_and_is_recorded():
+    p = hc.load_problem(PAPER, {"tube.tendons.0.tension": 3.924})
+    a = hc.forward(p, model="sequential", starts=2, seed=7)
+    b = hc.forward(p, model="sequential", starts=2, seed=7)
+    assert a["solver"]["seed"] == 7 and np.array_equal(a.tip, b.tip)
+
+
+def test_batch_outputs_manifest_columns_modes_and_progress(tmp_path):
+    import csv
+    import hashlib
+
+    out = tmp_path / "exp"
+    batch = ROOT / "problems" / "experiments_24.toml"
+    res = _cli("batch", str(batch), "--model", "closed-form", "--out", str(out),
+               "--measured", str(ROOT / "data" / "measured_synthetic.csv"))
+    assert res.returncode == 0, res.stderr
+    assert "batch: 24/24 cases done, 0 failed" in res.stderr  # stderr is not a terminal here
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["command"][1:3] == ["batch", str(batch)]
+    assert man["inputs"][str(batch)]["sha256"] == hashlib.sha256(batch.read_bytes()).hexdigest()
+    v = man["versions"]
+    assert v["hybrid_casadi"] == hc.__version__ and v["casadi"] and v["numpy"] == np.__version__
+    assert v["ipopt"] and v["ipopt"][0].isdigit()
+    assert man["started"] <= man["finished"]
+    for f in out.iterdir():
+        assert f.stat().st_mode & 0o777 == 0o644, f
+    with open(out / "cases.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    r = rows[2]
+    assert [r[f"magnet.direction_{c}"] for c in "xyz"] == ["0", "0", "1"]
+    assert not any(cell.startswith("[") for row in rows for cell in row.values())
+    assert r["stable"] == ""  # the closed form has no stability test
+    case = json.loads((out / "case_02.json").read_text())
+    assert float(r["tube_tip_x"]) == pytest.approx(case["tube_tip"][0], abs=1e-12)
+    assert [float(r[f"tip_direction_{c}"]) for c in "xyz"] == pytest.approx(case["tip_direction"], abs=1e-12)
+    units = json.loads((out / "cases.units.json").read_text())
+    assert units["tube_tip_x"] == "m" and units["tip_direction_x"] == "1"
+    quiet = _cli("batch", str(batch), "--model", "closed-form", "--out", str(out), "-q")
+    assert quiet.returncode == 0 and "cases done" not in quiet.stderr
+
+
+def test_closed_pipe_exits_quietly():
+    cmd = (f"{sys.executable} -m hybrid_casadi forward {PAPER} --model closed-form --json | head -c 20")
+    res = subprocess.run(cmd, shell=True, cwd=ROOT, capture_output=True, text=True, timeout=120,
+                         env=dict(os.environ))
+    assert res.stdout.startswith("{") and res.stderr == ""
