@@ -55,7 +55,7 @@ def summarize_ik(r: dict, placed: bool = False) -> str:
     magnet = r.get("magnet") or {}
     if magnet.get("position") is not None:
         label = "magnet (chosen)" if placed else "magnet"
-        lines.append(f"  {label:<11}position {_mm(magnet['position'])}, "
+        lines.append(f"  {label:<10} position {_mm(magnet['position'])}, "
                      f"dipole {_unit(magnet['direction'])}")
     if r.get("tip") is not None:
         lines.append(f"  tip        {_mm(r['tip'])}")

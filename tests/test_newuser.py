@@ -147,7 +147,7 @@ def test_internal_loads_with_tendon_only_match_the_tendon_termination_load():
     m_rod = m[-1] - np.cross(R_L @ r_i, tau * t_L)
     u = _log_so3(frames[0].T @ R_L) / L  # body-frame curvature, uniform here
     assert np.allclose(m_rod, R_L @ (K[3:] * u), rtol=1e-6, atol=1e-12)
-    dtheta = np.array([np.linalg.norm(_log_so3(a.T @ b)) for a, b in zip(frames[:-1], frames[1:])])
+    dtheta = np.array([np.linalg.norm(_log_so3(a.T @ b)) for a, b in zip(frames[:-1], frames[1:], strict=True)])
     chords = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     arc = np.sum(chords * (dtheta / 2) / np.sin(dtheta / 2))
     assert n_rod @ t_L == pytest.approx(K[2] * (arc / L - 1.0), rel=1e-6)

@@ -153,7 +153,7 @@ def test_high_tension_fixed_wire_pushes_the_column_out_by_the_shortening():
 def test_sequential_and_tube_alone_report_nulls():
     prob = load_problem(PAPER, ["tube.tendons.0.tension=3.924", "chain.pusher=fixed_wire"])
     seq = solved(prob, "sequential")
-    assert seq["wire_length"] is None and "wire_tension" not in seq
+    assert seq["wire_length"] is None and seq["wire_tension"] is None
     assert abs(seq["protrusion"]) < 1e-12  # the inside balls sit on their stations
     again = solved(load_problem(PAPER, ["tube.tendons.0.tension=3.924"]), "sequential")
     assert np.abs(np.asarray(again["balls"]) - seq["balls"]).max() == 0.0  # the key has no effect
@@ -163,7 +163,7 @@ def test_sequential_and_tube_alone_report_nulls():
 
 def test_no_inside_ball_has_no_pusher():
     res = solved(load_problem(PAPER, ["chain.extended_balls=10", "tube.tendons.0.tension=3.924"]))
-    assert res["wire_length"] is None and res["protrusion"] is None and "wire_tension" not in res
+    assert res["wire_length"] is None and res["protrusion"] is None and res["wire_tension"] is None
 
 
 def test_bad_pusher_is_a_one_line_error():

@@ -111,9 +111,9 @@ def check_plot_path(path: str | None) -> None:
                            f"{', '.join('.' + e for e in PLOT_FORMATS)}")
     parent = p.parent if str(p.parent) else Path(".")
     if not parent.is_dir():
-        raise ProblemError(f"--plot {path}: directory {parent} does not exist")
+        raise ProblemError(f"--plot {path}: cannot write there: directory {parent} does not exist")
     if not os.access(parent, os.W_OK):
-        raise ProblemError(f"--plot {path}: directory {parent} is not writable")
+        raise ProblemError(f"--plot {path}: cannot write there: directory {parent} is not writable")
     if p.is_dir():
         raise ProblemError(f"--plot {path}: is a directory")
 
