@@ -53,7 +53,7 @@ def _param(cmd: str):
 
 @pytest.mark.parametrize("cmd", [_param(c) for c in COMMANDS])
 def test_readme_command_runs(cmd, tmp_path):
-    argv = shlex.split(cmd)
+    argv = shlex.split(cmd, comments=True)  # a trailing "# ..." is a comment
     if PLACEHOLDERS & set(argv):
         pytest.skip("placeholder arguments")
     for sub in ("problems", "data", "scripts"):
