@@ -14,7 +14,7 @@ matplotlib backend) and loads neither CasADi's solvers nor matplotlib; the comma
 its process-wide options where the process starts.
 """
 
-from .api import MODELS, forward, inverse, load_problem, sweep, workspace
+from .api import MODELS, calibrate, forward, inverse, jacobian, load_problem, propagate_uncertainty, sweep, workspace
 from .document import to_document, with_values
 from .params import MU0, Chain, Environment, Magnet, PointLoad, Problem, Tendon, Tube
 from .results import ForwardResult, IKResult, Result, WorkspaceResult
@@ -22,5 +22,5 @@ from .validation import ProblemError
 
 __all__ = ["MODELS", "MU0", "Chain", "Environment", "ForwardResult", "IKResult", "Magnet", "PointLoad",
            "Problem", "ProblemError", "Result", "Tendon", "Tube", "WorkspaceResult", "forward", "inverse",
-           "load_problem", "sweep", "to_document", "with_values", "workspace"]
+           "calibrate", "jacobian", "propagate_uncertainty", "load_problem", "sweep", "to_document", "with_values", "workspace"]
 __version__ = "0.1.0"

@@ -223,3 +223,120 @@ def sweep(problem: Problem, axes: Mapping[str, Sequence], model: str = "sequenti
         data["case"] = {"index": len(results), "inputs": values, "model": model}
         results.append(ForwardResult(data))
     return results
+
+
+def jacobian(problem: Problem, model: str = "sequential", wrt=None):
+    """Sensitivities of the equilibrium: d(tip, tip_direction, tube_tip_proxy)/d(w).
+
+    From the NLP's KKT system at the solved point (the implicit function theorem; exact to
+    round-off, no extra solves), for w among the inputs and the model parameters
+    (docs/sensitivity.md).
+
+    Parameters
+    ----------
+    problem : Problem
+    model : {"sequential", "coupled"}
+    wrt : str or sequence of str, optional
+        Dotted keys (comma-separated text or a list): ``tube.tendons.K.tension`` (or
+        ``tension`` for all), ``tube.base_rotation``, ``insertion`` (= ``tube.base_position[2]``),
+        ``tube.youngs_modulus``, ``tube.shear_modulus``, ``tube.precurvature``,
+        ``tube.tendons.K.angle`` / ``.offset``, ``chain.remanence``, ``magnet.remanence``,
+        ``magnet.position``, ``magnet.direction`` (a vector key stands for its three components,
+        ``magnet.position[1]`` for one). Default: the actuation inputs.
+
+    Returns
+    -------
+    JacobianResult
+        ``outputs``, ``wrt`` (names with units), ``matrix`` (rows = outputs, SI units),
+        ``forward``. A contact that is active with a nonzero force is held closed; one at its
+        switch point (zero force) is treated as open and listed in ``weakly_active_contacts``.
+
+    Examples
+    --------
+    >>> import hybrid_casadi as hc
+    >>> p = hc.load_problem("problems/paper.toml", {"tube.tendons.0.tension": 3.924})
+    >>> J = hc.jacobian(p, wrt="tension,magnet.position[1]")
+    >>> J.wrt
+    ['tube.tendons.0.tension [N]', 'magnet.position[1] [m]']
+    >>> J.matrix.shape, J.outputs[0]
+    ((9, 2), 'tip[0] [m]')
+    >>> print(f"{J.column('tube.tendons.0.tension')[0] * 1e3:.2f} mm/N")  # doctest: +SKIP
+    2.91 mm/N
+    """
+    check_model(model, ("sequential", "coupled"))
+    from .sensitivity import JacobianResult, jacobian_object
+
+    return JacobianResult(jacobian_object(problem, model, wrt))
+
+
+def calibrate(batch, measured, fit, model: str = "sequential", *, out=None, overrides: Sequence[str] = ()) -> dict:
+    """Least-squares calibration of model parameters to measured ball positions.
+
+    Parameters
+    ----------
+    batch : str or Path
+        A batch file (its cases are the experiments).
+    measured : str or Path
+        The measured CSV (``case, tube_tip_proxy_x/y/z, tip_x/y/z``, m; the ``batch --measured``
+        format).
+    fit : str or sequence of str
+        Parameter names as `jacobian`'s ``wrt`` (e.g. ``"tube.youngs_modulus,tube.tendons.0.angle"``);
+        each is changed by the same amount in every case.
+    model : {"sequential", "coupled"}
+    out : str or Path, optional
+        Write ``calibration.json``, ``calibrated.toml`` and ``table.md`` there.
+
+    Returns
+    -------
+    dict
+        The ``calibration.json`` object: ``fit``, ``estimate``, ``standard_error`` (Gauss-Newton,
+        scaled by the residual variance), ``correlation``, ``rms_before``, ``rms_after`` (m),
+        ``iterations``, ``status``; plus ``table_before`` / ``table_after`` (Table I, markdown)
+        and ``calibrated_problem`` (the base problem document at the estimate).
+
+    Examples
+    --------
+    >>> import hybrid_casadi as hc
+    >>> res = hc.calibrate("batches/paper_24.toml", "data/measured.csv",  # doctest: +SKIP
+    ...                    "tube.youngs_modulus,tube.tendons.0.angle")
+    >>> res["estimate"], res["standard_error"]  # doctest: +SKIP
+    """
+    check_model(model, ("sequential", "coupled"))
+    from .calibration import calibrate_batch
+
+    return calibrate_batch(batch, measured, fit, model, out, overrides)
+
+
+def propagate_uncertainty(problem: Problem, sigmas, model: str = "sequential") -> dict:
+    """1-sigma covariance of the tip and the tube-tip proxy from parameter standard deviations.
+
+    Linear propagation Sigma_y = J diag(sigma^2) J^T with the exact Jacobian (`jacobian`);
+    docs/sensitivity.md says where it agrees with Monte Carlo.
+
+    Parameters
+    ----------
+    problem : Problem
+    sigmas : mapping of name to standard deviation (SI), or a path to an ``--uncertainty`` TOML
+        Names as `jacobian`'s ``wrt``; a vector key with one number means each component.
+    model : {"sequential", "coupled"}
+
+    Returns
+    -------
+    dict
+        ``tip`` and ``tube_tip_proxy``: ``covariance`` (3x3, m^2), ``semi_axes`` (m, ascending),
+        ``axes`` (columns), ``sigma_xyz`` (m); ``wrt``, ``sigma``.
+
+    Examples
+    --------
+    >>> import hybrid_casadi as hc
+    >>> p = hc.load_problem("problems/paper.toml", {"tube.tendons.0.tension": 3.924})
+    >>> u = hc.propagate_uncertainty(p, {"tube.youngs_modulus": 1e6, "magnet.position": 1e-3})
+    >>> len(u["tip"]["semi_axes"]), u["units"]["covariance"]
+    (3, 'm^2')
+    """
+    check_model(model, ("sequential", "coupled"))
+    from .uncertainty import load_uncertainty, propagate
+
+    if not isinstance(sigmas, Mapping):
+        sigmas = load_uncertainty(sigmas)
+    return propagate(problem, dict(sigmas), model)[0]

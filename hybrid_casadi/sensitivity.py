@@ -1,0 +1,439 @@
+"""Parametric sensitivities of the equilibrium: d(tip, tip_direction, tube_tip_proxy)/d(w).
+
+The equilibrium is the solution of one NLP (`hybrid_casadi.nlp`), min f(x; p) s.t. g(x; p)
+= 0 / >= 0, with every input and model parameter w entering through the parameter vector
+p = p(w) (`ForwardModel.parameters`). At a solution (x*, lambda*) with the active set A (the
+equality rows and the inequality rows with g_i = 0 and lambda_i != 0: strict
+complementarity), the KKT residual
+
+    F(x, lambda_A; p) = [ grad_x f + J_A^T lambda_A ;  g_A ] = 0
+
+defines (x, lambda_A) as a smooth function of p wherever its Jacobian K = dF/d(x, lambda_A)
+(the KKT matrix [[H, J_A^T], [J_A, 0]]) is nonsingular (the implicit function theorem;
+Fiacco 1976, Thm 3.2.2; Nocedal & Wright 2006, section 12): dz/dp = -K^{-1} dF/dp. Here K is
+assembled from the solver's own Hessian and constraint Jacobian, factorised once (sparse LU,
+`scipy.sparse.linalg.splu`) and solved for all columns; the outputs y(x, p) are chained:
+dy/dw = (dy/dx dx/dp + dy/dp) dp/dw.
+
+Sequential model: its NLP carries the tube's stationarity rows grad_y(U_tube + mu^T c) = 0 as
+constraints. The solver's Hessian leaves out those rows' second derivatives (third derivatives
+of the tube energy, `statics._sequential_hessian`); the same rows are left out of dF/dp here.
+This is exact for dx: those rows and the tube kinematics are square and nonsingular in the
+tube variables and their multipliers, so they fix the tube part of dx alone, and the left-out
+terms only enter the (unused) sensitivity of the tube rows' multipliers.
+
+At a contact change (an inequality with g_i = 0 and lambda_i = 0: weakly active) the solution
+is only piecewise smooth: the one-sided derivatives differ. Such a row is treated as inactive
+(the derivative for motions that open the contact) and named in ``weakly_active``; an
+inequality that is active with a nonzero multiplier is held closed (the derivative for motions
+that keep the contact, valid until its multiplier reaches zero). docs/sensitivity.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .params import MU0, Problem, cylinder_volume, sphere_volume
+from .stability import to_scipy
+from .validation import ProblemError
+
+ACTIVE_G = 1e-7
+"""An inequality row (scaled, dimensionless) with g below this is on its bound."""
+ACTIVE_LAMBDA = 1e-9
+"""... and with |lambda| above this (scaled by the energy unit EI/L) strictly active."""
+
+INPUTS = ("tension", "tube.base_rotation", "insertion", "magnet.position", "magnet.direction")
+"""The default `wrt` (every tendon's tension, then these): the actuation inputs."""
+
+_SCALARS = {  # name -> unit
+    "tube.base_rotation": "rad",
+    "insertion": "m",
+    "tube.youngs_modulus": "Pa",
+    "tube.shear_modulus": "Pa",
+    "chain.remanence": "T",
+    "magnet.remanence": "T",
+}
+_VECTORS = {"tube.base_position": "m", "tube.precurvature": "1/m", "magnet.position": "m",
+            "magnet.direction": "1"}
+_TENDON = {"tension": "N", "angle": "rad", "offset": "m"}
+_TENDON_RE = re.compile(r"^tube\.tendons\.(\d+)\.(tension|angle|offset)$")
+_COMPONENT_RE = re.compile(r"^(.+)\[(\d)\]$")
+
+
+# ---------------------------------------------------------------------- names
+def expand_names(problem: Problem, names) -> list[str]:
+    """Scalar parameter names from dotted keys (comma-separated text or a sequence).
+
+    A vector key (``magnet.position``) stands for its three components
+    (``magnet.position[0]`` ...); ``tension`` for every tendon's tension; ``insertion`` is
+    ``tube.base_position[2]`` (the base moved along the insertion axis z). Raises
+    `ProblemError` (one line) for an unknown name or one the problem does not have.
+    """
+    if isinstance(names, str):
+        names = [n for n in (s.strip() for s in names.split(",")) if n]
+    out: list[str] = []
+    n_t = len(problem.tube.tendons)
+    for name in names:
+        if name == "tension":
+            out += [f"tube.tendons.{i}.tension" for i in range(n_t)]
+        elif name in _VECTORS:
+            out += [f"{name}[{k}]" for k in range(3)]
+        else:
+            out.append(name)
+    for name in out:
+        unit_of(problem, name)  # validates
+    if len(set(out)) != len(out):
+        dup = sorted({n for n in out if out.count(n) > 1})[0]
+        raise ProblemError(f"--wrt: {dup}: given more than once")
+    if not out:
+        raise ProblemError("--wrt: no parameter names given")
+    return out
+
+
+def default_names(problem: Problem) -> list[str]:
+    """The actuation inputs: tensions, base rotation, insertion, magnet position and direction."""
+    names = ["tension", "tube.base_rotation", "insertion"]
+    if problem.magnet is not None and problem.has_chain:
+        names += ["magnet.position", "magnet.direction"]
+    return expand_names(problem, names)
+
+
+def unit_of(problem: Problem, name: str) -> str:
+    """The SI unit of a scalar parameter name (validating that the problem has it)."""
+    m = _TENDON_RE.match(name)
+    if m:
+        if int(m.group(1)) >= len(problem.tube.tendons):
+            raise ProblemError(f"--wrt: {name}: the problem has {len(problem.tube.tendons)} tendon(s)")
+        return _TENDON[m.group(2)]
+    base = name
+    m = _COMPONENT_RE.match(name)
+    if m:
+        base = m.group(1)
+        if base not in _VECTORS or int(m.group(2)) > 2:
+            raise ProblemError(f"--wrt: {name}: not a vector parameter component")
+        unit = _VECTORS[base]
+    elif name in _SCALARS:
+        unit = _SCALARS[name]
+    else:
+        known = ", ".join([*_SCALARS, *_VECTORS, "tension", "tube.tendons.K.tension|angle|offset"])
+        raise ProblemError(f"--wrt: {name}: unknown parameter (expected one of {known})")
+    if base.startswith("magnet.") and (problem.magnet is None or not problem.has_chain):
+        raise ProblemError(f"--wrt: {name}: the problem has no magnet and ball chain")
+    if base == "chain.remanence" and not problem.has_chain:
+        raise ProblemError(f"--wrt: {name}: the problem has no ball chain")
+    return unit
+
+
+def value_of(problem: Problem, name: str) -> float:
+    """The current value (SI) of a scalar parameter name."""
+    m = _TENDON_RE.match(name)
+    if m:
+        return float(getattr(problem.tube.tendons[int(m.group(1))], m.group(2)))
+    if name == "insertion":
+        return float(problem.tube.base_position[2])
+    m = _COMPONENT_RE.match(name)
+    if m:
+        obj, attr = m.group(1).split(".")
+        return float(getattr(getattr(problem, obj), attr)[int(m.group(2))])
+    obj, attr = name.split(".")
+    return float(getattr(getattr(problem, obj), attr))
+
+
+def with_parameters(problem: Problem, values: dict) -> Problem:
+    """A copy of ``problem`` with scalar parameter names set (no validation: callers keep
+    values in their physical range). ``magnet.direction`` is normalised as a problem file is."""
+    tube, chain, magnet = problem.tube, problem.chain, problem.magnet
+    tendons = list(tube.tendons)
+    vec: dict[str, list] = {}
+    for name, v in values.items():
+        v = float(v)
+        m = _TENDON_RE.match(name)
+        if m:
+            i = int(m.group(1))
+            tendons[i] = dataclasses.replace(tendons[i], **{m.group(2): v})
+            continue
+        if name == "insertion":
+            name = "tube.base_position[2]"
+        m = _COMPONENT_RE.match(name)
+        if m:
+            base = m.group(1)
+            if base not in vec:
+                obj, attr = base.split(".")
+                vec[base] = list(getattr(getattr(problem, obj), attr))
+            vec[base][int(m.group(2))] = v
+            continue
+        obj, attr = name.split(".")
+        if obj == "tube":
+            tube = dataclasses.replace(tube, **{attr: v})
+        elif obj == "chain":
+            chain = dataclasses.replace(chain, **{attr: v})
+        else:
+            magnet = dataclasses.replace(magnet, **{attr: v})
+    for base, comps in vec.items():
+        obj, attr = base.split(".")
+        if attr == "direction":
+            norm = math.hypot(*comps)
+            comps = [c / norm for c in comps]
+        if obj == "tube":
+            tube = dataclasses.replace(tube, **{attr: tuple(comps)})
+        else:
+            magnet = dataclasses.replace(magnet, **{attr: tuple(comps)})
+    tube = dataclasses.replace(tube, tendons=tuple(tendons))
+    return dataclasses.replace(problem, tube=tube, chain=chain, magnet=magnet)
+
+
+def parameter_derivative(problem: Problem, fm, names: list[str]) -> np.ndarray:
+    """dp/dw: the derivative of the NLP parameter vector (`ForwardModel.parameters`) with
+    respect to each named parameter, one column each (exact, from `params`' formulas)."""
+    par = fm.par
+    D = np.zeros((par.size, len(names)))
+    tube = problem.tube
+    L = tube.length
+    a, i2 = tube.area, tube.second_moment
+
+    def put(block, col, values, offset=0):
+        if block not in par.blocks:
+            return
+        s = par.slice(block)
+        D[s.start + offset:s.start + offset + len(values), col] += values
+
+    for col, name in enumerate(names):
+        m = _TENDON_RE.match(name)
+        if m:
+            k, attr = int(m.group(1)), m.group(2)
+            t = tube.tendons[k]
+            if attr == "tension":
+                put("tube_tension", col, [1.0], k)
+            elif attr == "angle":
+                put("tube_offsets", col, [-t.offset * math.sin(t.angle), t.offset * math.cos(t.angle), 0.0], 3 * k)
+            else:
+                put("tube_offsets", col, [math.cos(t.angle), math.sin(t.angle), 0.0], 3 * k)
+            continue
+        if name == "insertion":
+            name = "tube.base_position[2]"
+        m = _COMPONENT_RE.match(name)
+        base, k = (m.group(1), int(m.group(2))) if m else (name, 0)
+        e = np.eye(3)[k]
+        if base == "tube.base_rotation":
+            phi = tube.base_rotation
+            put("tube_base", col, [-0.5 * math.sin(phi / 2), 0.0, 0.0, 0.5 * math.cos(phi / 2)], 3)
+        elif base == "tube.base_position":
+            put("tube_base", col, e / L)
+        elif base == "tube.youngs_modulus":
+            put("tube_K", col, [0.0, 0.0, a, i2, i2, 0.0])
+        elif base == "tube.shear_modulus":
+            put("tube_K", col, [a, a, 0.0, 0.0, 0.0, 2.0 * i2])
+        elif base == "tube.precurvature":
+            put("tube_u0", col, e)
+        elif base == "chain.remanence":
+            put("ball_moment", col, [sphere_volume(problem.chain.ball_diameter) / MU0])
+        elif base == "magnet.remanence":
+            mg = problem.magnet
+            put("magnet_props", col, [cylinder_volume(mg.diameter, mg.length) / MU0, 1.0])
+        elif base == "magnet.position":
+            put("magnet_position", col, e)
+        elif base == "magnet.direction":  # the file's direction is normalised: d -> d / |d|
+            d = np.asarray(problem.magnet.direction, float)
+            put("magnet_direction", col, e - d * d[k])
+        else:  # pragma: no cover - names are validated by unit_of
+            raise ProblemError(f"--wrt: {name}: unknown parameter")
+    return D
+
+
+# ---------------------------------------------------------------------- outputs
+def output_names(fm) -> list[str]:
+    """Names with units of the output rows: tip, tip_direction, tube_tip_proxy (if any)."""
+    names = [f"tip[{k}] [m]" for k in range(3)] + [f"tip_direction[{k}] [1]" for k in range(3)]
+    st = fm.structure
+    if st.extended_balls:
+        names += [f"tube_tip_proxy[{k}] [m]" for k in range(3)]
+    return names
+
+
+def _output_expr(fm) -> ca.SX:
+    """tip, tip_direction, tube_tip_proxy as in `statics.result_object` (symbolic)."""
+    mech, st = fm.mech, fm.structure
+    tube = mech.tube
+    n = st.tube.intervals
+    tube_tip, tangent = tube.node_position(n), tube.node_tangent(n)
+    if not mech.positions:
+        return ca.vertcat(tube_tip, tangent)
+    P = mech.positions
+    tip = P[-1]
+    direction = tangent
+    if st.extended_balls:
+        link = P[-1] - P[-2] if st.total_balls > 1 else P[-1] - tube_tip
+        direction = link / ca.norm_2(link)
+    rows = [tip, direction]
+    if st.extended_balls:
+        rows.append(P[st.inside_balls])
+    return ca.vertcat(*rows)
+
+
+class _Functions:
+    """The compiled derivative functions of one ForwardModel (built once, cached)."""
+
+    def __init__(self, fm):
+        x, p, f, g = fm.x_sym, fm.p_sym, fm.f_sym, fm.g_sym
+        lam = ca.SX.sym("lam", g.numel())
+        keep = np.ones(g.numel(), dtype=bool)
+        if fm.structure.model == "sequential":  # the tube's stationarity rows (see module doc)
+            c = fm.n_tube_rows
+            keep[c:fm.eq_rows.start] = False
+        rows = [int(i) for i in np.flatnonzero(keep)]
+        lag = f + ca.dot(lam[rows], g[rows])
+        grad = ca.gradient(lag, x)
+        self.rhs = ca.Function("kkt_dp", [x, p, lam], [ca.jacobian(grad, p), ca.jacobian(g, p)])
+        y = _output_expr(fm)
+        self.out = ca.Function("out_d", [x, p], [y, ca.jacobian(y, x), ca.jacobian(y, p)])
+        self.hess = fm.nlp.solver.get_function("nlp_hess_l")
+        self.jac_g = fm.nlp.solver.get_function("nlp_jac_g")
+        self.nx, self.ng = x.numel(), g.numel()
+
+
+_FUNCTIONS: dict = {}
+
+
+def _functions(fm) -> _Functions:
+    key = id(fm)
+    entry = _FUNCTIONS.get(key)
+    if entry is None or entry[0] is not fm:
+        entry = _FUNCTIONS[key] = (fm, _Functions(fm))
+    return entry[1]
+
+
+@dataclass
+class Sensitivity:
+    """A Jacobian of the outputs at one equilibrium (SI units)."""
+
+    outputs: list[str]
+    wrt: list[str]
+    matrix: np.ndarray                    # rows = outputs, columns = wrt
+    values: np.ndarray                    # the outputs at the point
+    active: list = field(default_factory=list)         # strictly active inequality labels
+    weakly_active: list = field(default_factory=list)  # g = 0, lambda = 0: a contact switch
+    dp: np.ndarray | None = None          # d(NLP parameters)/d(wrt)
+    dx: np.ndarray | None = None          # d(NLP variables)/d(wrt)
+
+
+def kkt_sensitivity(fm, x, p, lam_g, dp_dw: np.ndarray) -> tuple[np.ndarray, list, list]:
+    """dx/dw at a KKT point (x, lam_g) of ``fm``'s NLP for parameter directions dp/dw.
+
+    Returns (dx/dw, strictly active inequality labels, weakly active labels). Raises
+    `ProblemError` when the KKT matrix is singular (no isolated equilibrium there).
+    """
+    fn = _functions(fm)
+    x, p, lam_g = (np.asarray(a, float).ravel() for a in (x, p, lam_g))
+    h = to_scipy(fn.hess(x, p, 1.0, lam_g))
+    h = sp.triu(h) + sp.triu(h, 1).T
+    jac = to_scipy(fn.jac_g(x, p)[1]).tocsr()
+    g = np.asarray(fm.nlp.g_function(x, p)).ravel()
+    ineq = np.arange(fn.ng)[fm.ineq_rows]
+    on = ineq[g[ineq] < ACTIVE_G] if ineq.size else ineq
+    strict = on[np.abs(lam_g[on]) > ACTIVE_LAMBDA]
+    weak = np.setdiff1d(on, strict)
+    rows = np.concatenate([np.arange(fm.ineq_rows.start), strict]).astype(int)
+    ja = jac[rows]
+    K = sp.bmat([[h, ja.T], [ja, None]], format="csc")
+    lxp, gp = (to_scipy(m) for m in fn.rhs(x, p, lam_g))
+    rhs = -np.vstack([lxp @ dp_dw, gp.tocsr()[rows] @ dp_dw])
+    try:
+        lu = spla.splu(K)
+    except RuntimeError as exc:
+        raise ProblemError(f"jacobian: the KKT matrix is singular at this equilibrium ({exc})") from None
+    sol = lu.solve(rhs)
+    if not np.all(np.isfinite(sol)):
+        raise ProblemError("jacobian: the KKT matrix is singular at this equilibrium")
+    labels = fm.mech.ineq_labels
+    start = fm.ineq_rows.start
+    return (sol[:fn.nx], [labels[i - start] for i in strict], [labels[i - start] for i in weak])
+
+
+def sensitivity_at(problem: Problem, fm, x, p, lam_g, names: list[str]) -> Sensitivity:
+    """The output Jacobian at a solved point of ``fm`` (low level: no solve)."""
+    fn = _functions(fm)
+    D = parameter_derivative(problem, fm, names)
+    dx, strict, weak = kkt_sensitivity(fm, x, p, lam_g, D)
+    y, yx, yp = fn.out(x, p)
+    J = to_scipy(yx) @ dx + to_scipy(yp) @ D
+    return Sensitivity(output_names(fm), [f"{n} [{unit_of(problem, n)}]" for n in names], np.asarray(J),
+                       np.asarray(y).ravel(), strict, weak, D, dx)
+
+
+def jacobian_object(problem: Problem, model: str = "sequential", wrt=None) -> dict:
+    """Solve forward and return the ``jacobian`` JSON object of docs/interface.md."""
+    from .solve import ipopt_print_level
+    from .statics import _contact_label, result_object, solve_forward
+
+    if model not in ("sequential", "coupled"):
+        raise ProblemError(f"--model: {model!r}: the Jacobian needs a mechanics model "
+                           "(sequential or coupled)")
+    if any(np.any(np.asarray(ld.moment) != 0.0) for ld in problem.loads):
+        raise ProblemError("jacobian: point-load moments are re-solved to a fixed point; "
+                           "their sensitivity is not implemented")
+    names = default_names(problem) if wrt is None else expand_names(problem, wrt)
+    import time
+
+    t0 = time.perf_counter()
+    with ipopt_print_level(problem.solver.print_level):
+        fm, rep, p, nodes_s = solve_forward(problem, model)
+    seconds = time.perf_counter() - t0
+    fwd = result_object(problem, model, fm, rep, p, nodes_s, seconds)
+    out = {"model": model, "status": fwd["status"], "outputs": [], "wrt": [], "matrix": [],
+           "units": {"matrix": "output unit / wrt unit (SI)"}}
+    if fwd["status"] == "failed" or not rep.success:
+        out["reason"] = fwd.get("reason", "the forward solve failed")
+        out["forward"] = fwd
+        return out
+    t1 = time.perf_counter()
+    sens = sensitivity_at(problem, fm, rep.x, p, rep.lam_g, names)
+    out.update({"outputs": sens.outputs, "wrt": sens.wrt, "matrix": sens.matrix.tolist(),
+                "active_contacts": [_contact_label(lab) for lab in sens.active],
+                "weakly_active_contacts": [_contact_label(lab) for lab in sens.weakly_active],
+                "seconds": time.perf_counter() - t1, "forward": fwd})
+    if fwd.get("reason"):
+        out["reason"] = fwd["reason"]
+    return out
+
+
+# ---------------------------------------------------------------------- result object
+from .results import ForwardResult, Result  # noqa: E402 - after the numerics, as in the API
+
+
+class JacobianResult(Result):
+    """A Jacobian (``hybrid-casadi jacobian --json``): ``outputs`` and ``wrt`` (names with
+    units), ``matrix`` (rows = outputs, SI units), ``forward`` (the solve it was taken at)."""
+
+    @property
+    def outputs(self) -> list[str]:
+        return list(self.data["outputs"])
+
+    @property
+    def wrt(self) -> list[str]:
+        return list(self.data["wrt"])
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return np.asarray(self.data["matrix"], dtype=float).reshape(len(self.outputs), len(self.wrt))
+
+    @property
+    def forward(self) -> ForwardResult:
+        return ForwardResult(self.data["forward"])
+
+    def column(self, name: str) -> np.ndarray:
+        """The column of one `wrt` name (with or without its unit)."""
+        for k, w in enumerate(self.wrt):
+            if w == name or w.rsplit(" [", 1)[0] == name:
+                return self.matrix[:, k]
+        raise KeyError(name)
+
+    def __repr__(self) -> str:
+        return f"JacobianResult({self.status!r}, {len(self.outputs)} outputs x {len(self.wrt)} wrt)"
