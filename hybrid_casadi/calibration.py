@@ -34,7 +34,7 @@ DIRECTIONS_PER_CASE = ("tube_tip_proxy", "tip")
 def _bounds(problem: Problem, name: str, value: float) -> tuple[float, float]:
     """Physical bounds of a parameter's value (SI)."""
     if name in ("tube.youngs_modulus", "tube.shear_modulus"):
-        return 0.02 * value, 50.0 * value
+        return 1e-3 * value, 1e3 * value
     if name in ("chain.remanence", "magnet.remanence"):
         return 0.0, 2.0  # T: no permanent magnet exceeds about 1.5 T
     if name.endswith(".offset"):
@@ -293,7 +293,7 @@ def toml_text(doc: dict, comment: str = "") -> str:
             else:
                 for item in v:
                     lines.append(f"\n[[{prefix}.{k}]]")
-                    lines += [f"{a} = {_toml_value(b)}" for a, b in item.items()]
+                    lines.extend(f"{a} = {_toml_value(b)}" for a, b in item.items())
 
     for k, v in doc.items():
         if isinstance(v, dict):

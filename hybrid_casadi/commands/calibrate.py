@@ -1,0 +1,34 @@
+"""``hybrid-casadi calibrate``: least squares of model parameters to a batch's measured positions
+(`hybrid_casadi.calibration`, docs/sensitivity.md)."""
+
+from __future__ import annotations
+
+from . import EXIT_FAILED, EXIT_OK
+
+
+def register(sub) -> None:
+    c = sub.add_parser("calibrate", help="fit model parameters to measured ball positions")
+    c.add_argument("problem", metavar="BATCH", help="batch file (TOML): the experiments")
+    c.add_argument("--measured", required=True, metavar="CSV",
+                   help="case, tube_tip_proxy_x/y/z, tip_x/y/z (m), as batch --measured")
+    c.add_argument("--fit", required=True, metavar="NAMES",
+                   help="comma-separated parameter names, e.g. tube.youngs_modulus,tube.tendons.0.angle")
+    c.add_argument("--model", choices=("sequential", "coupled"), default="sequential")
+    c.add_argument("--out", default="out", metavar="DIR")
+    c.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")
+
+
+def run(args) -> int:
+    from .. import api
+
+    res = api.calibrate(args.problem, args.measured, args.fit, model=args.model, out=args.out,
+                        overrides=tuple(args.overrides))
+    width = max(len(n) for n in res["fit"])
+    print(f"calibration ({res['model']} model, {res['measured_coordinates']} measured coordinates): "
+          f"{res['status']} after {res['iterations']} evaluations")
+    for n, a, e, s in zip(res["fit"], res["initial"], res["estimate"], res["standard_error"], strict=True):
+        print(f"  {n.ljust(width)}  {a:12.6g} -> {e:12.6g} +- {s:.3g} {res['units'][n]}")
+    print(f"residual RMS {res['rms_before'] * 1e3:.3f} mm -> {res['rms_after'] * 1e3:.3f} mm")
+    print(f"\nbefore:\n{res['table_before']}\nafter:\n{res['table_after']}")
+    print(f"wrote {args.out}/calibration.json, calibrated.toml, table.md")
+    return EXIT_OK if res["status"] == "solved" else EXIT_FAILED
