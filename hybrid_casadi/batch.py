@@ -87,7 +87,8 @@ ERROR_COLUMNS = ("case", "status", "tube_error", "tube_error_pct", "total_error"
                  "total_error_pct", "tube_length", "total_length")
 CASES_UNITS = {"tube_tip_proxy_x": "m", "tube_tip_proxy_y": "m", "tube_tip_proxy_z": "m",
                "tip_x": "m", "tip_y": "m", "tip_z": "m", "iterations": "1", "seconds": "s",
-               "axes": "SI, as in the problem file (N, m, T, ...)"}
+               "axes": "SI, as in the problem file (N, m, T, ...)",
+               "*_sigma_x/y/z": "m (with --uncertainty)", "*_cov_xy/xz/yz": "m^2 (with --uncertainty)"}
 ERRORS_UNITS = {"tube_error": "m", "total_error": "m", "tube_error_pct": "%",
                 "total_error_pct": "%", "tube_length": "m", "total_length": "m"}
 
@@ -270,6 +271,10 @@ def solve_case(task: tuple) -> dict:
                 from .statics import forward_result
 
                 result = forward_result(problem, model, warm=bool(meta.get("warm", False)))
+            if meta.get("uncertainty") and model != "closed-form" and result.get("status") == "solved":
+                from .uncertainty import propagate  # --uncertainty: J Sigma J^T at this case
+
+                result["uncertainty"] = propagate(problem, meta["uncertainty"], model)[0]
             proxy, lengths = _proxy_and_lengths(result, problem)
             result["tube_tip_proxy"] = proxy
             result["lengths"] = lengths
@@ -318,6 +323,14 @@ def _csv_text(columns, rows) -> str:
 def write_cases_csv(out: Path, batch: Batch, records: dict) -> None:
     columns = ["case", *batch.axes, *RESULT_COLUMNS]
     rows = [csv_row(c, records.get(c.index)) for c in batch.cases]
+    if any("uncertainty" in r for r in records.values()):  # --uncertainty (m, m^2)
+        from .uncertainty import csv_columns
+
+        extra = list(csv_columns(None))
+        columns += extra
+        for row, c in zip(rows, batch.cases, strict=True):
+            vals = csv_columns((records.get(c.index) or {}).get("uncertainty"))
+            row.update({k: num(v) if v is not None else "" for k, v in vals.items()})
     write_atomic(out / "cases.csv", _csv_text(columns, rows))
 
 
@@ -592,7 +605,8 @@ def _kill_pools(pools) -> None:
 
 def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=None, workers: int = 1,
               force: bool = False, plots: bool = False, overrides=(), progress: bool = True,
-              warm: bool = False, echo: bool = False, allow_large: bool = False) -> dict:
+              warm: bool = False, echo: bool = False, allow_large: bool = False,
+              uncertainty=None) -> dict:
     """Run a batch programmatically. Returns a summary dict (see `run_batch_cli`).
 
     Raises `ProblemError` for a bad batch file, `--set`, or measured file (all checked
@@ -606,6 +620,10 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
         raise ProblemError(f"--workers: {workers}: must be >= 1")
     batch = load_batch(batch_path, list(overrides), allow_large=allow_large)
     meas = load_measured(measured, len(batch.cases)) if measured is not None else None
+    if uncertainty is not None:  # a TOML of standard deviations (hybrid_casadi.uncertainty)
+        from .uncertainty import load_uncertainty
+
+        uncertainty = load_uncertainty(uncertainty)
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -627,7 +645,7 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
     def task(case: Case) -> tuple:
         return (case.index, case.doc, model,
                 {"inputs": case.inputs, "set": batch.overrides, "base": source, "sha": case.sha,
-                 "warm": warm})
+                 "warm": warm, "uncertainty": uncertainty})
 
     by_index = batch.cases  # case k is batch.cases[k], made on demand
     plotter = _CasePlotter(out, batch) if plots else None
@@ -743,5 +761,6 @@ def run_batch_cli(args) -> int:
     summary = run_batch(args.problem, model=args.model, out_dir=args.out, measured=args.measured,
                         workers=args.workers, force=args.force, plots=args.plots,
                         overrides=tuple(args.overrides or ()), progress=True, echo=True,
-                        allow_large=bool(getattr(args, "allow_large", False)))
+                        allow_large=bool(getattr(args, "allow_large", False)),
+                        uncertainty=getattr(args, "uncertainty", None))
     return 1 if summary["failed"] else 0

@@ -14,6 +14,8 @@ def register(sub) -> None:
     b.add_argument("--workers", type=int, default=1)
     b.add_argument("--force", action="store_true", help="recompute finished cases")
     b.add_argument("--plots", action="store_true", help="write each case's front/side view")
+    b.add_argument("--uncertainty", default=None, metavar="FILE",
+                   help="TOML of parameter standard deviations: 1-sigma tip covariance columns in cases.csv")
     b.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")
     b.add_argument("--allow-large", action="store_true",
                    help="run a batch of more cases than batch.MAX_CASES")

@@ -10,6 +10,8 @@ def register(sub) -> None:
     add_common(f)
     f.add_argument("--starts", type=starts_count, default=None, help="keep the lowest-energy minimum of K starts")
     f.add_argument("--plot", default=None, metavar="FILE", help="front, side and 3-D views")
+    f.add_argument("--uncertainty", default=None, metavar="FILE",
+                   help="TOML of parameter standard deviations: adds the tip's 1-sigma covariance")
 
 
 def run(args) -> int:
@@ -18,6 +20,12 @@ def run(args) -> int:
 
     problem = api.load_problem(args.problem, args.overrides)
     result = api.forward(problem, model=args.model, starts=args.starts)
+    if args.uncertainty:  # linear propagation at the same (deterministic) equilibrium
+        if args.model == "closed-form":
+            from ..validation import ProblemError
+
+            raise ProblemError("--uncertainty: needs a mechanics model (sequential or coupled)")
+        result.data["uncertainty"] = api.propagate_uncertainty(problem, args.uncertainty, args.model)
     if args.plot:
         from ..plots import plot_robot
 

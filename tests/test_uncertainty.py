@@ -1,0 +1,76 @@
+"""Uncertainty (hybrid_casadi/uncertainty.py): linear propagation J Sigma J^T and its check
+against Monte Carlo of forward solves."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import hybrid_casadi as hc
+from hybrid_casadi.batch import run_batch
+from hybrid_casadi.uncertainty import monte_carlo, parse_uncertainty
+from hybrid_casadi.validation import ProblemError
+
+PAPER = "problems/paper.toml"
+SIGMAS = {"tube.youngs_modulus": 1.0e6, "tube.tendons.0.angle": 0.01, "magnet.position": 5e-4,
+          "magnet.remanence": 0.01}
+
+
+def test_linear_propagation_is_j_sigma_jt():
+    p = hc.load_problem(PAPER, {"tube.tendons.0.tension": 3.924})
+    u = hc.propagate_uncertainty(p, SIGMAS)
+    J = hc.jacobian(p, wrt="tube.youngs_modulus,tube.tendons.0.angle,magnet.position,magnet.remanence").matrix
+    sig = np.array([1e6, 0.01, 5e-4, 5e-4, 5e-4, 0.01])
+    cov = sum(np.outer(J[:3, k], J[:3, k]) * s**2 for k, s in enumerate(sig))  # sum of rank-one terms
+    assert np.allclose(u["tip"]["covariance"], cov, rtol=1e-10, atol=1e-20)
+    axes = np.asarray(u["tip"]["axes"])
+    semi = np.asarray(u["tip"]["semi_axes"])
+    assert np.allclose(axes @ np.diag(semi**2) @ axes.T, cov, atol=1e-16)
+    assert u["tube_tip_proxy"]["sigma_xyz"][0] > 0
+
+
+def test_uncertainty_file_errors():
+    assert parse_uncertainty({"magnet.position": [1e-3, 2e-3, 0.0]}) == {
+        "magnet.position[0]": 1e-3, "magnet.position[1]": 2e-3, "magnet.position[2]": 0.0}
+    for raw, words in [({"tube.youngs_modulus": -1.0}, ">= 0"), ({"magnet.position": [1, 2]}, "3 components"),
+                       ({}, "no standard deviations"), ({"tube": {"youngs_modulus": 1.0}}, "quote dotted")]:
+        with pytest.raises(ProblemError, match=words):
+            parse_uncertainty(raw)
+    with pytest.raises(ProblemError, match="unknown parameter"):
+        hc.propagate_uncertainty(hc.load_problem(PAPER), {"tube.colour": 1.0})
+
+
+def test_cli_forward_and_batch_uncertainty(tmp_path, cli):
+    unc = tmp_path / "u.toml"
+    unc.write_text('"tube.youngs_modulus" = 1.0e6\n"magnet.position" = 5e-4\n')
+    res = cli("forward", PAPER, "--set", "tube.tendons.0.tension=3.924", "--uncertainty", str(unc), "--json")
+    assert res.returncode == 0, res.stderr
+    u = json.loads(res.stdout)["uncertainty"]
+    assert len(u["tip"]["semi_axes"]) == 3 and u["wrt"][0] == "tube.youngs_modulus [Pa]"
+    batch = tmp_path / "b.toml"
+    root = Path(__file__).resolve().parents[1]
+    batch.write_text(f'base = "{root / PAPER}"\n[axes]\n"tube.tendons.0.tension" = [3.924]\n')
+    summary = run_batch(batch, out_dir=tmp_path / "out", uncertainty=unc, progress=False)
+    row = summary["rows"][0]
+    text = (tmp_path / "out" / "cases.csv").read_text()
+    assert "tip_sigma_x" in text.splitlines()[0]
+    assert summary["records"][0]["uncertainty"]["tip"]["sigma_xyz"][0] == pytest.approx(u["tip"]["sigma_xyz"][0],
+                                                                                      rel=1e-6)
+    assert row["status"] == "solved"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("tension", [3.924, 13.734])
+def test_linear_ellipsoid_agrees_with_monte_carlo(tension):
+    """500 samples: the semi-axes of the 1-sigma tip and proxy ellipsoids within 10 %."""
+    p = hc.load_problem(PAPER, {"tube.tendons.0.tension": tension})
+    lin = hc.propagate_uncertainty(p, SIGMAS)
+    mc = monte_carlo(p, SIGMAS, samples=500, seed=1, workers=2)
+    assert mc["solved"] == 500
+    for key in ("tip", "tube_tip_proxy"):
+        a, b = np.asarray(lin[key]["semi_axes"]), np.asarray(mc[key]["semi_axes"])
+        print(f"\n{tension} N {key}: linear {np.round(a * 1e3, 4)} mm, Monte Carlo {np.round(b * 1e3, 4)} mm")
+        assert np.all(np.abs(b / a - 1) < 0.10)
