@@ -22,5 +22,6 @@ from .validation import ProblemError
 
 __all__ = ["MODELS", "MU0", "Chain", "Environment", "ForwardResult", "IKResult", "Magnet", "PointLoad",
            "Problem", "ProblemError", "Result", "Tendon", "Tube", "WorkspaceResult", "forward", "inverse",
-           "calibrate", "jacobian", "propagate_uncertainty", "load_problem", "sweep", "to_document", "with_values", "workspace"]
+           "calibrate", "jacobian", "propagate_uncertainty", "load_problem", "sweep", "to_document",
+           "with_values", "workspace"]
 __version__ = "0.1.0"

@@ -193,7 +193,7 @@ def calibrate_batch(batch_path, measured_path, fit, model: str = "sequential", o
                     overrides=()) -> dict:
     """`hybrid-casadi calibrate`: fit a batch's parameters to a measured CSV; writes
     ``calibration.json``, ``calibrated.toml`` and ``table.md`` into ``out_dir`` when given."""
-    from .batch import load_batch, load_measured, table_markdown, table_one, error_rows
+    from .batch import error_rows, load_batch, load_measured, table_markdown, table_one
     from .problem import build_problem
 
     batch = load_batch(batch_path, list(overrides))
