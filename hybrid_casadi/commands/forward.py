@@ -21,6 +21,8 @@ def register(sub) -> None:
     f.add_argument("--export", default=None, metavar="FILE.vtk|FILE.html",
                    help="the solved robot as VTK PolyData (.vtk) or an interactive 3-D view (.html, "
                         'needs the extra "hybrid_casadi[viz]")')
+    f.add_argument("--uncertainty", default=None, metavar="FILE",
+                   help="TOML of parameter standard deviations: adds the tip's 1-sigma covariance")
 
 
 def run(args) -> int:
@@ -33,7 +35,13 @@ def run(args) -> int:
         from ..plots.export import check_export_path
 
         check_export_path(args.export)
+    if args.uncertainty and args.model == "closed-form":
+        from ..validation import ProblemError
+
+        raise ProblemError("--uncertainty: needs a mechanics model (sequential or coupled)")
     result = api.forward(problem, model=args.model, starts=args.starts, seed=args.seed)
+    if args.uncertainty:  # linear propagation at the same (deterministic) equilibrium
+        result.data["uncertainty"] = api.propagate_uncertainty(problem, args.uncertainty, args.model)
     emit(result, args.json, summarize_forward)  # printed before any plotting
     if args.plot:
         from ..plots import plot_robot, use_file_backend
