@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import hybrid_casadi as hc
+from hybrid_casadi import cli
 from hybrid_casadi.document import to_document
 from hybrid_casadi.problem import build_problem
 
@@ -179,7 +180,7 @@ def test_python_built_parameters_are_validated_like_a_file():
 
 
 # ---------------------------------------------------------------- command line
-SUBCOMMANDS = ("forward", "ik", "batch", "workspace")
+SUBCOMMANDS = cli.COMMANDS  # every subcommand, including those added later
 
 
 @pytest.mark.parametrize("name", SUBCOMMANDS)

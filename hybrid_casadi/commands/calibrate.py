@@ -3,19 +3,29 @@
 
 from __future__ import annotations
 
-from . import EXIT_FAILED, EXIT_OK
+from . import EXIT_FAILED, EXIT_OK, add_parser
+
+EXAMPLES = [
+    "hybrid-casadi calibrate problems/experiments_24.toml --measured data/measured_synthetic.csv "
+    "--fit tube.youngs_modulus --out out/cal",
+    "hybrid-casadi calibrate problems/experiments_24.toml --measured data/measured_synthetic.csv "
+    "--fit tube.youngs_modulus,tube.tendons.0.angle,magnet.position[2] --model coupled --out out/cal",
+]
 
 
 def register(sub) -> None:
-    c = sub.add_parser("calibrate", help="fit model parameters to measured ball positions")
+    c = add_parser(sub, "calibrate", "fit model parameters to measured ball positions", EXAMPLES)
     c.add_argument("problem", metavar="BATCH", help="batch file (TOML): the experiments")
     c.add_argument("--measured", required=True, metavar="CSV",
                    help="case, tube_tip_proxy_x/y/z, tip_x/y/z (m), as batch --measured")
     c.add_argument("--fit", required=True, metavar="NAMES",
-                   help="comma-separated parameter names, e.g. tube.youngs_modulus,tube.tendons.0.angle")
-    c.add_argument("--model", choices=("sequential", "coupled"), default="sequential")
-    c.add_argument("--out", default="out", metavar="DIR")
-    c.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")
+                   help="comma-separated parameter names (SI units), e.g. tube.youngs_modulus,tube.tendons.0.angle")
+    c.add_argument("--model", choices=("sequential", "coupled"), default="sequential",
+                   help="the mechanics model fitted")
+    c.add_argument("--out", default="out", metavar="DIR",
+                   help="writes calibration.json, calibrated.toml, table.md there")
+    c.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE",
+                   help="override a key of every case (SI units); repeatable")
 
 
 def run(args) -> int:

@@ -3,17 +3,24 @@ solved equilibrium (`hybrid_casadi.sensitivity`, docs/sensitivity.md)."""
 
 from __future__ import annotations
 
-from . import EXIT_FAILED, EXIT_OK
+from . import EXIT_FAILED, EXIT_OK, add_parser
+
+EXAMPLES = [
+    "hybrid-casadi jacobian problems/paper.toml --model coupled --set tube.tendons.0.tension=3.924 --json",
+    "hybrid-casadi jacobian problems/paper.toml --wrt tube.youngs_modulus,magnet.position[2]",
+]
 
 
 def register(sub) -> None:
-    j = sub.add_parser("jacobian", help="tip sensitivities from the NLP (implicit function theorem)")
-    j.add_argument("problem", help="problem file (TOML)")
-    j.add_argument("--model", choices=("sequential", "coupled"), default="sequential")
+    j = add_parser(sub, "jacobian", "tip sensitivities from the NLP (implicit function theorem)", EXAMPLES)
+    j.add_argument("problem", metavar="PROBLEM", help="problem file (TOML, SI units)")
+    j.add_argument("--model", choices=("sequential", "coupled"), default="sequential",
+                   help="the mechanics model whose equilibrium is differentiated")
     j.add_argument("--wrt", default=None, metavar="NAMES",
-                   help="comma-separated dotted keys (default: the inputs: tension, tube.base_rotation, "
-                        "insertion, magnet.position, magnet.direction)")
-    j.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")
+                   help="comma-separated dotted keys, SI units (default: the inputs: each tension [N], "
+                        "tube.base_rotation [rad], insertion [m], magnet.position [m], magnet.direction [1])")
+    j.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE",
+                   help="override a key (SI units), e.g. tube.tendons.0.tension=3.924 (N); repeatable")
     j.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
