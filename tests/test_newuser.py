@@ -187,7 +187,7 @@ SUBCOMMANDS = cli.COMMANDS  # every subcommand, including those added later
 def test_help_shows_defaults_units_examples_and_exit_codes(name):
     res = _cli(name, "--help")
     assert res.returncode == 0
-    text = res.stdout
+    text = " ".join(res.stdout.split())  # argparse wraps lines anywhere
     assert "examples:" in text and "exit status:" in text
     assert "(default: " in text or name == "workspace"  # workspace has no option with a default
     assert text.count(f"hybrid-casadi {name} ") >= 2  # two examples

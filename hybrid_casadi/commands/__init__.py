@@ -75,13 +75,19 @@ def add_verbosity(q: argparse.ArgumentParser, default=None) -> None:
                    help="more detail on stderr (debug log)")
 
 
-def add_common(q: argparse.ArgumentParser, models: bool = True) -> None:
-    """The arguments every problem command takes: PROBLEM, --model, --set, --json."""
+def add_common(q: argparse.ArgumentParser, models: bool | tuple[str, ...] = True) -> None:
+    """The arguments every problem command takes: PROBLEM, --model, --set, --json.
+
+    ``models``: True for every model, a tuple for a subset (e.g. the mechanics models), False
+    for none."""
     q.add_argument("problem", metavar="PROBLEM", help="problem file (TOML, SI units)")
     if models:
-        q.add_argument("--model", choices=MODELS, default="sequential",
-                       help="closed-form: paper section III; sequential: the paper's mechanics "
-                            "(the chain does not load the tube); coupled: the full model")
+        choices = MODELS if models is True else tuple(models)
+        described = {"closed-form": "closed-form: paper section III",
+                     "sequential": "sequential: the paper's mechanics (the chain does not load the tube)",
+                     "coupled": "coupled: the full model"}
+        q.add_argument("--model", choices=choices, default="sequential",
+                       help="; ".join(described[m] for m in choices))
     q.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE",
                    help="override a key (SI units), e.g. tube.tendons.0.tension=3.924 (N); repeatable")
     q.add_argument("--json", action="store_true", help="print the result as one JSON object")

@@ -3,7 +3,7 @@ solved equilibrium (`hybrid_casadi.sensitivity`, docs/sensitivity.md)."""
 
 from __future__ import annotations
 
-from . import EXIT_FAILED, EXIT_OK, add_parser
+from . import EXIT_FAILED, EXIT_OK, add_common, add_parser
 
 EXAMPLES = [
     "hybrid-casadi jacobian problems/paper.toml --model coupled --set tube.tendons.0.tension=3.924 --json",
@@ -13,15 +13,10 @@ EXAMPLES = [
 
 def register(sub) -> None:
     j = add_parser(sub, "jacobian", "tip sensitivities from the NLP (implicit function theorem)", EXAMPLES)
-    j.add_argument("problem", metavar="PROBLEM", help="problem file (TOML, SI units)")
-    j.add_argument("--model", choices=("sequential", "coupled"), default="sequential",
-                   help="the mechanics model whose equilibrium is differentiated")
+    add_common(j, models=("sequential", "coupled"))
     j.add_argument("--wrt", default=None, metavar="NAMES",
                    help="comma-separated dotted keys, SI units (default: the inputs: each tension [N], "
                         "tube.base_rotation [rad], insertion [m], magnet.position [m], magnet.direction [1])")
-    j.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE",
-                   help="override a key (SI units), e.g. tube.tendons.0.tension=3.924 (N); repeatable")
-    j.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
 def summary(data: dict) -> str:
