@@ -592,13 +592,15 @@ def _kill_pools(pools) -> None:
 
 def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=None, workers: int = 1,
               force: bool = False, plots: bool = False, overrides=(), progress: bool = True,
-              warm: bool = False, echo: bool = False, allow_large: bool = False) -> dict:
+              warm: bool = False, echo: bool = False, allow_large: bool = False,
+              scheduler: str | None = None) -> dict:
     """Run a batch programmatically. Returns a summary dict (see `run_batch_cli`).
 
     Raises `ProblemError` for a bad batch file, `--set`, or measured file (all checked
     before anything is solved). `warm=True` warm-starts each case from the previous one of
     its structure (faster, but results then depend on the case order). More than
-    `MAX_CASES` cases need `allow_large`.
+    `MAX_CASES` cases need `allow_large`. ``scheduler`` (``"local"`` or ``tcp://HOST:PORT``)
+    runs the cases on Dask (`hybrid_casadi.runs.DaskEngine`; ``workers`` local workers).
     """
     if model not in ("closed-form", "sequential", "coupled"):
         raise ProblemError(f"--model: {model!r}: expected closed-form, sequential or coupled")
@@ -642,7 +644,10 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
         interrupts.check()  # a signal CasADi swallowed during the case stops the batch here
 
     n_workers = min(int(workers), max(len(todo), 1))
-    if n_workers <= 1 or not todo:
+    if scheduler is not None and todo:
+        _run_on_dask(scheduler, int(workers), [task(by_index[i]) for i in todo], finish,
+                     _progress(len(batch.cases), len(reused), progress))
+    elif n_workers <= 1 or not todo:
         bar = _progress(len(batch.cases), len(reused), progress)
         try:
             for index in todo:
@@ -721,6 +726,28 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
     return summary
 
 
+def _run_on_dask(scheduler: str, workers: int, tasks: list[tuple], finish, bar) -> None:
+    """The cases on a Dask cluster (`hybrid_casadi.runs`), each finished as it arrives; a case
+    Dask gives up on (its worker died too often) is recorded as failed with the reason."""
+    from .runs import DaskEngine
+
+    meta = {f"case{t[0]}": t for t in tasks}
+
+    def lost(key: str, message: str) -> dict:
+        index, _doc, model, m = meta[key]
+        return {"model": model, "status": "failed", "reason": f"Dask: {message}",
+                "case": {"index": index, "inputs": m["inputs"], "model": model, "set": m["set"],
+                         "base": m["base"], "document_sha256": m["sha"], "seconds": None}}
+
+    try:
+        with DaskEngine(scheduler, workers) as engine:
+            for _key, record in engine.run(solve_case, [(k, (t,)) for k, t in meta.items()], on_error=lost):
+                finish(record)
+                bar.update(1)
+    finally:
+        bar.close()
+
+
 class _CasePlotter:
     """Per-case front/side PNG, drawn in the parent as each case finishes."""
 
@@ -743,5 +770,6 @@ def run_batch_cli(args) -> int:
     summary = run_batch(args.problem, model=args.model, out_dir=args.out, measured=args.measured,
                         workers=args.workers, force=args.force, plots=args.plots,
                         overrides=tuple(args.overrides or ()), progress=True, echo=True,
-                        allow_large=bool(getattr(args, "allow_large", False)))
+                        allow_large=bool(getattr(args, "allow_large", False)),
+                        scheduler=getattr(args, "scheduler", None))
     return 1 if summary["failed"] else 0

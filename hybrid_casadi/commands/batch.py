@@ -12,6 +12,8 @@ def register(sub) -> None:
     b.add_argument("--out", default="out", metavar="DIR")
     b.add_argument("--measured", default=None, metavar="CSV")
     b.add_argument("--workers", type=int, default=1)
+    b.add_argument("--scheduler", default=None, metavar="ADDRESS|local",
+                   help="run the cases on Dask: 'local' (LocalCluster of --workers) or tcp://HOST:PORT")
     b.add_argument("--force", action="store_true", help="recompute finished cases")
     b.add_argument("--plots", action="store_true", help="write each case's front/side view")
     b.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")

@@ -1,0 +1,516 @@
+"""The dexterous workspace of the mechanics model: met approach directions against r.
+
+The paper's Fig. 3(c) gives alpha_M(r) (side view) and beta_M(r) (front view) from the
+closed form (section IV, `hybrid_casadi.closedform.workspace_angles`). Here the same ranges
+come from inverse kinematics on the mechanics model (section II): for each target point
+p = (x_b + r, y_b, z) (r from the tube's axis, at depth z, in the x-z plane, the tendon's
+bending plane once the free base rotation phi turns it there), the circle of K approach
+directions is solved in the front plane (x-y, v = (cos a, sin a, 0)) and in the side plane
+(z-x, v = (sin a, 0, cos a)), a = 2 pi k / K, k = 0 .. K-1 (the planes of
+``dexterity.json``, docs/interface.md). A direction is *met* when the IK's forward re-solve
+is a stable equilibrium within 0.1 mm and 0.5 degree of the goal (status ``solved``).
+
+Per point and plane (each direction stands for an arc of 2 pi / K):
+
+* ``largest_arc`` (rad): the longest run of consecutive met directions around the circle,
+  times 2 pi / K: the mechanics counterpart of the closed form's connected range;
+* ``met_measure`` (rad): the number of met directions times 2 pi / K;
+* ``closed_form_range`` (rad): the closed form's beta_M(r) (front) or alpha_M(r) (side).
+
+One task is one (depth, r, plane) circle, solved as a continuation (each direction warm-
+started from its neighbour) by `circle_solver`; tasks run on an engine of
+`hybrid_casadi.runs` (serial or Dask) and each result is stored as it arrives, so a rerun
+resumes.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .jsonio import csv_cell, write_atomic, write_json
+from .params import Problem
+from .validation import ProblemError
+
+PLANES = ("front", "side")
+FREE_NAMES = ("tension", "rotation", "magnet-direction", "magnet-position", "insertion", "extension")
+DEFAULT_FREE = ("tension", "rotation", "magnet-direction")
+MECH_MODELS = ("sequential", "coupled")
+TASK_VERSION = 1
+"""Part of every task's fingerprint: bump it when a task's result would change."""
+
+UNITS = {"r": "m", "depth": "m", "angle": "rad", "met": "rad", "largest_arc": "rad",
+         "met_measure": "rad", "closed_form_range": "rad", "seconds": "s",
+         "position_error": "m", "direction_error": "rad"}
+
+
+# ---------------------------------------------------------------------- inputs
+def parse_free(text: str | Sequence[str] | None) -> tuple[str, ...]:
+    """The ``--free`` names (comma-separated or a sequence) in canonical order.
+
+    Examples
+    --------
+    >>> from hybrid_casadi.mech_workspace import parse_free
+    >>> parse_free("magnet-position,tension,rotation,magnet-direction")
+    ('tension', 'rotation', 'magnet-direction', 'magnet-position')
+    """
+    if text is None:
+        return DEFAULT_FREE
+    names = [s.strip() for s in (text.split(",") if isinstance(text, str) else text) if s.strip()]
+    bad = [n for n in names if n not in FREE_NAMES]
+    if bad or not names:
+        raise ProblemError(f"--free: {','.join(bad) or repr(text)}: expected names from "
+                           f"{', '.join(FREE_NAMES)}")
+    return tuple(n for n in FREE_NAMES if n in names)
+
+
+def plane_direction(plane: str, angle: float) -> np.ndarray:
+    """Unit approach direction of angle `angle` (rad) in `plane`: front (cos a, sin a, 0),
+    side (sin a, 0, cos a) (docs/interface.md, ``dexterity.json``)."""
+    if plane == "front":
+        return np.array([math.cos(angle), math.sin(angle), 0.0])
+    if plane == "side":
+        return np.array([math.sin(angle), 0.0, math.cos(angle)])
+    raise ProblemError(f"plane {plane!r}: expected front or side")
+
+
+def circle_angles(directions: int) -> np.ndarray:
+    """The K angles 2 pi k / K (rad), k = 0 .. K-1."""
+    return 2.0 * math.pi * np.arange(int(directions)) / int(directions)
+
+
+def target_point(problem: Problem, r: float, depth: float) -> np.ndarray:
+    """The target (m) at distance `r` from the tube's axis, depth `depth` (world z), in x-z."""
+    b = problem.tube.base_position
+    return np.array([b[0] + float(r), b[1], float(depth)])
+
+
+def default_depth(problem: Problem) -> float:
+    """Default target depth (m): the base plus 0.935 tube lengths along z (95.0 mm for the
+    paper's 101.6 mm tube: just inside the tip surface of a 25 mm deflection, as in the
+    paper's demonstration, section V-B, so that the chain must be extended)."""
+    return float(problem.tube.base_position[2] + 0.935 * problem.tube.length)
+
+
+def default_r_values(problem: Problem, count: int = 8) -> np.ndarray:
+    """`count` radii (m) from d_c / 2 to r_d + 0.9 n d: inside the band, across it and beyond."""
+    from .closedform import workspace_result
+
+    w = workspace_result(problem, points=3)
+    d = problem.chain.ball_diameter
+    return np.linspace(0.5 * d, w["r_d"] + 0.9 * w["chain_length"], count)
+
+
+def closed_form_ranges(problem: Problem, r) -> tuple[np.ndarray, np.ndarray]:
+    """(alpha_M(r), beta_M(r)) of the closed form (rad; side and front view, paper IV)."""
+    from .closedform import workspace_angles, workspace_result
+
+    w = workspace_result(problem, points=3)
+    return workspace_angles(np.asarray(r, float), w["r_d"], problem.chain.extended_balls,
+                            problem.chain.ball_diameter)
+
+
+# ---------------------------------------------------------------------- per-direction solvers
+def _entry(plane: str, angle: float, v, r: dict, problem: Problem) -> dict:
+    """One ``dexterity.json`` "directions" entry from an ``ik`` object."""
+    fwd = r.get("forward") or {}
+    return {
+        "plane": plane, "angle": float(angle), "direction": [float(c) for c in v],
+        "status": r["status"], "reason": r.get("reason"),
+        "tendon_tensions": r.get("tendon_tensions"), "base_rotation": r.get("base_rotation"),
+        "insertion": 0.0, "extended_balls": problem.chain.extended_balls,
+        "magnet": r.get("magnet"), "tip": r.get("tip"), "tip_direction": r.get("tip_direction"),
+        "position_error": r.get("position_error"), "direction_error": r.get("direction_error"),
+        "stable": r.get("stable"), "family": None,
+        "balls": fwd.get("balls"), "dipoles": fwd.get("dipoles"),
+        "seconds": (r.get("solver") or {}).get("seconds"),
+    }
+
+
+def fallback_solve_circle(problem: Problem, target, plane: str, directions: int, model: str,
+                          free: Sequence[str], starts: int = 1) -> list[dict]:
+    """One circle of approach directions with today's IK (`hybrid_casadi.ik.ik_result`).
+
+    Direction k is warm-started from direction k - 1 (the first one cold); each direction
+    tries the warm start, then ``starts`` cold starts. Free inputs: tension, rotation and
+    magnet direction always, ``magnet-position`` (``place_magnet``) optionally; insertion
+    and extension need the dexterity search (`circle_solver`). Returns one
+    ``dexterity.json`` "directions" entry per direction (insertion 0 m, the file's
+    extended balls, family None).
+    """
+    from .ik import ik_result
+
+    missing = [n for n in DEFAULT_FREE if n not in free]
+    extra = [n for n in free if n in ("insertion", "extension")]
+    if missing or extra:
+        raise ProblemError(f"--free: {','.join(missing + extra)}: this installation's IK frees exactly "
+                           "tension, rotation, magnet-direction (and optionally magnet-position); "
+                           "insertion and extension need hybrid_casadi.dexterity_search")
+    place = "magnet-position" in free
+    out = []
+    for k, a in enumerate(circle_angles(directions)):
+        v = plane_direction(plane, a)
+        r = ik_result(problem, target, v, model=model, place_magnet=place, warm=k > 0, max_starts=starts)
+        out.append(_entry(plane, a, v, r, problem))
+    return out
+
+
+def closed_form_circle(problem: Problem, target, plane: str, directions: int, model: str = "closed-form",
+                       free: Sequence[str] = DEFAULT_FREE) -> list[dict]:
+    """The circle with the closed form's geometric IK (section III-B, no paper bound):
+    cheap and exact, the reference of the engine tests. A solution with no chain extended
+    (s* = 0) is not counted as met: a zero-length chain has no approach direction."""
+    from .closedform import ik_result
+
+    out = []
+    for a in circle_angles(directions):
+        v = plane_direction(plane, a)
+        r = ik_result(problem, target, v, paper_checks=False)
+        if r["status"] == "solved" and (r.get("chain_length") or 0.0) < 1e-9:
+            r = dict(r, status="unreachable", reason="degenerate: s* = 0 (no chain extended)")
+        out.append(_entry(plane, a, v, r, problem))
+    return out
+
+
+def circle_solver() -> Callable[..., list[dict]]:
+    """The per-task circle solver of the mechanics models (the one place to switch it).
+
+    `hybrid_casadi.dexterity_search.solve_circle` (insertion, extension, systematic starts,
+    families) when it is installed, else `fallback_solve_circle`.
+    """
+    try:
+        from .dexterity_search import solve_circle  # type: ignore[import-not-found]
+    except ImportError:
+        return fallback_solve_circle
+    return solve_circle
+
+
+def _reset_warm_state() -> None:
+    """Forget the last solution of every cached NLP, so a circle's result does not depend
+    on which circle this process solved before (serial and Dask runs agree)."""
+    from . import ik, statics
+
+    for cache in (ik._CACHE, statics._CACHE):
+        for m in cache.values():
+            if hasattr(m, "last"):
+                m.last = None
+
+
+def _nlp_count() -> int:
+    from . import ik, statics
+
+    return len(ik._CACHE) + len(statics._CACHE)
+
+
+_THREADS_LIMITED = False
+
+
+def _limit_threads() -> None:
+    """One BLAS/OpenMP thread in this (worker) process, as the CLI does (cli._process_setup)."""
+    global _THREADS_LIMITED
+    if not _THREADS_LIMITED:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=1)
+        _THREADS_LIMITED = True
+
+
+def circle_task(problem: Problem, target, plane: str, directions: int, model: str,
+                free: Sequence[str]) -> dict:
+    """One workspace task (runs in a worker): a whole direction circle. Never raises.
+
+    Returns ``{"status": "done", "directions": [...], "seconds", "worker": {"pid",
+    "nlp_builds", "nlp_cached"}}`` (``nlp_builds``: NLPs this task compiled, 0 when the
+    worker's caches already held its structures), or ``{"status": "failed", "reason"}``.
+    """
+    _limit_threads()
+    t0 = time.perf_counter()
+    before = _nlp_count()
+    try:
+        if model == "closed-form":
+            entries = closed_form_circle(problem, target, plane, directions)
+        else:
+            _reset_warm_state()
+            entries = circle_solver()(problem, target, plane, directions, model, tuple(free))
+    except Exception as exc:  # noqa: BLE001 - a task reports, the run goes on
+        return {"status": "failed", "reason": " ".join(f"{type(exc).__name__}: {exc}".split()),
+                "seconds": time.perf_counter() - t0}
+    after = _nlp_count()
+    return {"status": "done", "directions": entries, "seconds": time.perf_counter() - t0,
+            "worker": {"pid": os.getpid(), "nlp_builds": after - before, "nlp_cached": after}}
+
+
+# ---------------------------------------------------------------------- arcs
+def arcs(met: Sequence[bool]) -> tuple[float, float]:
+    """(largest_arc, met_measure) in rad of K equally spaced directions flagged `met`.
+
+    Each direction stands for an arc of 2 pi / K; the largest arc is the longest circular
+    run of consecutive met directions.
+
+    Examples
+    --------
+    >>> from hybrid_casadi.mech_workspace import arcs
+    >>> import math
+    >>> [round(x / math.pi, 3) for x in arcs([True, False, True, True, False, False, False, True])]
+    [0.75, 1.0]
+    """
+    flags = [bool(m) for m in met]
+    k = len(flags)
+    if k == 0:
+        return 0.0, 0.0
+    step = 2.0 * math.pi / k
+    if all(flags):
+        return 2.0 * math.pi, 2.0 * math.pi
+    start = flags.index(False)  # walk from an unmet direction: runs do not wrap
+    best = run = 0
+    for i in range(1, k + 1):
+        run = run + 1 if flags[(start + i) % k] else 0
+        best = max(best, run)
+    return best * step, sum(flags) * step
+
+
+# ---------------------------------------------------------------------- the run
+def _task_key(depth: float, r: float, plane: str) -> str:
+    return f"z{1e3 * depth:.4f}mm_r{1e3 * r:.4f}mm_{plane}"
+
+
+def compute(problem: Problem, model: str = "sequential", r_values=None, depths=None, directions: int = 24,
+            free: Sequence[str] | str | None = None, engine=None, out=None, force: bool = False,
+            progress: bool = False, planes: Sequence[str] = PLANES) -> dict:
+    """The mechanics dexterous workspace (``workspace --model``): met direction arcs against r.
+
+    Parameters
+    ----------
+    problem : Problem
+        The robot (needs a chain, a tendon and a magnet).
+    model : {"sequential", "coupled", "closed-form"}
+        The IK model of each direction; ``"closed-form"`` uses the closed form's geometric IK
+        (a cheap exact reference, not the CLI's closed-form ranges).
+    r_values : sequence of float, optional
+        Distances from the tube's axis (m); default `default_r_values` (8 values).
+    depths : sequence of float, optional
+        Target depths along world z (m); default `default_depth`.
+    directions : int
+        K, directions per circle (>= 4).
+    free : str or sequence, optional
+        The ``--free`` names (default tension, rotation, magnet-direction).
+    engine : hybrid_casadi.runs.Engine, optional
+        Where the tasks run (default `SerialEngine`).
+    out : path, optional
+        Run directory: ``tasks/*.json`` as they arrive, ``manifest.json``, ``workspace.json``,
+        ``workspace.csv``, ``workspace.units.json``. A rerun skips tasks already there with
+        the same inputs (``force`` recomputes).
+    progress : bool
+        A progress bar on stderr (when it is a terminal).
+    planes : sequence of {"front", "side"}
+
+    Returns
+    -------
+    dict
+        The ``workspace.json`` object: ``model``, ``free``, ``depth`` (m; the first depth),
+        ``depths`` (m), ``directions`` (K), ``points`` (per depth, r and plane: ``r``,
+        ``depth`` m, ``plane``, ``met`` (angles of the met directions, rad), ``largest_arc``,
+        ``met_measure``, ``closed_form_range`` (rad), ``statuses``, ``task``), ``closed_form``
+        (``r`` m, ``alpha_M``, ``beta_M`` rad on a fine grid), ``run`` (engine, tasks
+        computed and reused, wall ``seconds``, ``solves``, ``solves_per_second``), ``units``.
+
+    Examples
+    --------
+    Closed-form circles (exact, milliseconds): well inside the band the geometric IK meets
+    only directions that leave the tube tip on its fixed-length surface:
+
+    >>> import hybrid_casadi as hc
+    >>> from hybrid_casadi.mech_workspace import compute
+    >>> w = compute(hc.load_problem("problems/paper.toml"), "closed-form", [0.025], directions=8)
+    >>> [(p["plane"], len(p["met"])) for p in w["points"]]  # doctest: +SKIP
+    [('front', 3), ('side', 3)]
+    >>> w["points"][0]["closed_form_range"] > 6.28
+    True
+    """
+    from .runs import SerialEngine, TaskStore, fingerprint
+
+    if model not in (*MECH_MODELS, "closed-form"):
+        raise ProblemError(f"--model: {model!r}: expected sequential, coupled or closed-form")
+    if not problem.has_chain or problem.magnet is None or not problem.tube.tendons:
+        raise ProblemError(f"{problem.source}: the mechanics workspace needs a tendon, a ball chain "
+                           "and a magnet")
+    free = parse_free(free)
+    directions = int(directions)
+    if not 4 <= directions <= 720:
+        raise ProblemError(f"--directions: {directions}: must be >= 4 and <= 720")
+    r_values = default_r_values(problem) if r_values is None else np.asarray(r_values, float).ravel()
+    depths = [default_depth(problem)] if depths is None else [float(z) for z in np.ravel(depths)]
+    if len(r_values) == 0 or not np.all(np.isfinite(r_values)) or np.any(r_values < 0):
+        raise ProblemError("--r-values: need finite distances >= 0 (m)")
+    if not depths or not all(math.isfinite(z) for z in depths):
+        raise ProblemError("--depth/--depths: need finite depths (m)")
+    for plane in planes:
+        plane_direction(plane, 0.0)
+    from .document import to_document
+
+    doc = to_document(problem)
+    specs = []  # (key, fingerprint, args, depth, r, plane)
+    for z in depths:
+        for r in r_values:
+            target = target_point(problem, r, z)
+            for plane in planes:
+                key = _task_key(z, r, plane)
+                fp = fingerprint({"version": TASK_VERSION, "problem": doc, "target": target, "plane": plane,
+                                  "directions": directions, "model": model, "free": list(free)})
+                specs.append((key, fp, (problem, target, plane, directions, model, free), z, float(r), plane))
+    store = TaskStore(out, "workspace") if out is not None else None
+    results: dict = {}
+    reused = []
+    if store is not None and not force:
+        for key, fp, *_ in specs:
+            res = store.load(key, fp, finished=("done",))
+            if res is not None:
+                results[key] = res
+                reused.append(key)
+    todo = [s for s in specs if s[0] not in results]
+    engine = engine or SerialEngine()
+    fps = {s[0]: s[1] for s in specs}
+    t0 = time.perf_counter()
+    bar = _progress(len(specs), len(reused), progress)
+    try:
+        for key, res in engine.run(circle_task, [(s[0], s[2]) for s in todo]):
+            results[key] = res
+            if store is not None:
+                store.save(key, fps[key], res)
+            bar.set_postfix_str(key)
+            bar.update(1)
+    finally:
+        bar.close()
+    wall = time.perf_counter() - t0
+    doc_out = _document(problem, model, free, depths, directions, specs, results, r_values)
+    solves = sum(len(results[s[0]].get("directions") or []) for s in todo if s[0] in results)
+    doc_out["run"] = {**engine.describe(), "tasks": len(specs), "computed": len(todo), "reused": len(reused),
+                      "seconds": wall, "solves": solves,
+                      "solves_per_second": solves / wall if wall > 0 and solves else None,
+                      "nlp_builds": {str(p): n for p, n in _builds(results, todo).items()}}
+    if store is not None:
+        store.write_manifest({s[0]: {"fingerprint": s[1], "status": results.get(s[0], {}).get("status"),
+                                     "file": f"tasks/{s[0]}.json"} for s in specs},
+                             model=model, free=list(free), directions=directions, depths=depths,
+                             r=[float(r) for r in r_values], run=doc_out["run"])
+        write_outputs(Path(out), doc_out)
+    return doc_out
+
+
+def _builds(results: dict, todo) -> dict:
+    """NLPs compiled per worker process (pid) during this run."""
+    out: dict = {}
+    for s in todo:
+        w = results.get(s[0], {}).get("worker")
+        if w:
+            out[w["pid"]] = out.get(w["pid"], 0) + int(w["nlp_builds"])
+    return out
+
+
+def _progress(total: int, initial: int, enabled: bool):
+    import sys
+
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, file=sys.stderr, unit="circle",
+                disable=not (enabled and sys.stderr.isatty()), dynamic_ncols=True)
+
+
+def _document(problem, model, free, depths, directions, specs, results, r_values) -> dict:
+    alpha, beta = closed_form_ranges(problem, r_values)
+    cf_range = {}
+    for i, r in enumerate(r_values):
+        cf_range[("front", float(r))] = float(beta[i])
+        cf_range[("side", float(r))] = float(alpha[i])
+    points = []
+    for key, _fp, _args, z, r, plane in specs:
+        res = results.get(key) or {"status": "failed", "reason": "no result"}
+        entries = res.get("directions") or []
+        met_flags = [e["status"] == "solved" for e in entries]
+        largest, measure = arcs(met_flags) if entries else (None, None)
+        points.append({
+            "r": r, "depth": z, "plane": plane,
+            "met": [e["angle"] for e in entries if e["status"] == "solved"],
+            "largest_arc": largest, "met_measure": measure,
+            "closed_form_range": cf_range[(plane, r)],
+            "statuses": [e["status"] for e in entries],
+            "task": {"key": key, "status": res.get("status"), "reason": res.get("reason"),
+                     "seconds": res.get("seconds")},
+        })
+    grid = np.linspace(0.0, float(max(np.max(r_values) * 1.1, 1e-6)), 241)
+    ga, gb = closed_form_ranges(problem, grid)
+    from .closedform import workspace_result
+
+    w = workspace_result(problem, points=3)
+    return {"model": model, "free": list(free), "depth": depths[0], "depths": depths, "directions": directions,
+            "target_plane": "x-z (r along world x from the tube axis)", "points": points,
+            "closed_form": {"r": grid.tolist(), "alpha_M": ga.tolist(), "beta_M": gb.tolist(),
+                            "r_d": w["r_d"], "dexterous_band": w["dexterous_band"],
+                            "chain_length": w["chain_length"]},
+            "units": UNITS}
+
+
+CSV_COLUMNS = ("depth", "r", "plane", "directions", "met_count", "largest_arc", "met_measure",
+               "closed_form_range", "task_status")
+
+
+def write_outputs(out: Path, doc: dict) -> None:
+    """``workspace.json``, ``workspace.csv`` (one row per point and plane) and its units."""
+    write_json(out / "workspace.json", doc)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CSV_COLUMNS)
+    for p in doc["points"]:
+        w.writerow([csv_cell(p["depth"]), csv_cell(p["r"]), p["plane"], doc["directions"], len(p["met"]),
+                    csv_cell(p["largest_arc"]), csv_cell(p["met_measure"]), csv_cell(p["closed_form_range"]),
+                    p["task"]["status"]])
+    write_atomic(out / "workspace.csv", buf.getvalue())
+    write_json(out / "workspace.units.json", {"depth": "m", "r": "m", "directions": "1", "met_count": "1",
+                                              "largest_arc": "rad", "met_measure": "rad",
+                                              "closed_form_range": "rad", "task_status": ""})
+
+
+# ---------------------------------------------------------------------- figure
+def plot(doc: dict, path, title: str | None = None) -> None:
+    """Fig. 3(c) with the mechanics: the closed form's alpha_M(r) (side) and beta_M(r)
+    (front) as lines, the mechanics' largest arc (filled) and met measure (open markers)
+    per r; one panel per plane, the dexterous band d_c < r < r_d - d_c shaded. mm and deg."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cf = doc["closed_form"]
+    g = np.asarray(cf["r"]) * 1e3
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    for ax, plane, key, sym in ((axes[0], "side", "alpha_M", "alpha_M"), (axes[1], "front", "beta_M", "beta_M")):
+        lo, hi = cf["dexterous_band"]
+        if hi > lo:
+            ax.axvspan(lo * 1e3, hi * 1e3, color="#cde8cd", zorder=0, label="dexterous band (closed form)")
+        ax.plot(g, np.degrees(cf[key]), "k-", lw=1.5, label=f"closed form {sym}(r)")
+        for j, z in enumerate(doc["depths"]):
+            pts = sorted((p for p in doc["points"] if p["plane"] == plane and p["depth"] == z), key=lambda p: p["r"])
+            r = np.array([p["r"] for p in pts]) * 1e3
+            la = np.array([np.nan if p["largest_arc"] is None else p["largest_arc"] for p in pts])
+            me = np.array([np.nan if p["met_measure"] is None else p["met_measure"] for p in pts])
+            tag = f" (z = {1e3 * z:.1f} mm)" if len(doc["depths"]) > 1 else ""
+            ax.plot(r, np.degrees(la), "o-", color=f"C{j}", label=f"{doc['model']}: largest arc{tag}")
+            ax.plot(r, np.degrees(me), "s--", mfc="none", color=f"C{j}", label=f"{doc['model']}: met measure{tag}")
+        ax.set_xlabel("r, distance from the tube axis (mm)")
+        ax.set_title(f"{plane} view ({'z-x' if plane == 'side' else 'x-y'} plane)")
+        ax.set_yticks([0, 90, 180, 270, 360])
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("approach-angle range (deg)")
+    axes[1].legend(fontsize=7, loc="upper right")
+    fig.suptitle(title or (f"Dexterous workspace: closed form vs {doc['model']} model, K = {doc['directions']}, "
+                           f"free: {', '.join(doc['free'])}"), fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,227 @@
+"""Execution engines: the same stream of independent tasks run in this process or on Dask.
+
+An engine takes a task function ``fn`` and ``(key, args)`` pairs and yields ``(key, result)``
+as each task finishes (not in submission order). Two engines:
+
+* `SerialEngine`: the plain loop in this process (``--workers 1`` without ``--scheduler``);
+* `DaskEngine`: Dask's ``distributed`` scheduler. ``scheduler="local"`` starts a
+  ``distributed.LocalCluster`` of ``workers`` worker processes (one thread each) listening
+  on 127.0.0.1 only, and stops it on `close`; ``scheduler="tcp://HOST:PORT"`` connects to
+  an existing cluster (``dask scheduler`` / ``dask worker ADDRESS``, see the README), which
+  is left running. Results stream back with ``distributed.as_completed``.
+
+Failures: a task function should return its own failure record rather than raise; an
+exception it raises anyway is retried ``retries`` times (``Client.submit(retries=...)``),
+then handed to ``on_error(key, message)``, whose return value is yielded as the result.
+When a worker process dies (killed, out of memory), the scheduler reschedules the tasks it
+held on the other workers; only after ``ALLOWED_FAILURES`` such deaths of one task is it
+given up (``distributed.KilledWorker``, also passed to ``on_error``). A scheduler that
+cannot be reached within ``timeout`` seconds is a one-line `ProblemError` (CLI exit 2).
+
+Worker-local state: the compiled NLPs live in module-level caches of
+`hybrid_casadi.statics` and `hybrid_casadi.ik`, i.e. once per worker process; a task
+builds an NLP only the first time its structure is seen by that process.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any
+
+from ..validation import ProblemError
+
+ALLOWED_FAILURES = 3
+"""Worker deaths a task survives before it is given up (``distributed.scheduler.allowed-failures``)."""
+RETRIES = 2
+"""Re-runs of a task whose function raised (``Client.submit(retries=...)``)."""
+CONNECT_TIMEOUT = 10.0
+"""s: how long to wait for a ``--scheduler`` address to answer."""
+
+ErrorHandler = Callable[[str, str], Any]
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _default_error(key: str, message: str) -> dict:
+    return {"status": "failed", "reason": message}
+
+
+class Engine:
+    """Run ``fn(*args)`` for every ``(key, args)`` pair, yielding ``(key, result)`` as each ends.
+
+    Attributes
+    ----------
+    name : str
+        ``"serial"``, ``"local"`` (a local Dask cluster) or the scheduler address.
+    workers : int
+        Number of worker processes that run tasks.
+    """
+
+    name = "engine"
+    workers = 1
+
+    def run(self, fn: Callable[..., Any], tasks: Iterable[tuple[str, tuple]],
+            on_error: ErrorHandler = _default_error) -> Iterator[tuple[str, Any]]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release the engine's resources (a local cluster is stopped)."""
+
+    def describe(self) -> dict:
+        """Plain-JSON description (for manifests): ``engine``, ``scheduler``, ``workers``."""
+        return {"engine": type(self).__name__, "scheduler": self.name, "workers": self.workers}
+
+    def __enter__(self) -> Engine:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class SerialEngine(Engine):
+    """Every task in this process, in submission order (the reference for the Dask engine).
+
+    Examples
+    --------
+    >>> from hybrid_casadi.runs import SerialEngine
+    >>> with SerialEngine() as e:
+    ...     list(e.run(pow, [("a", (2, 3)), ("b", (3, 2))]))
+    [('a', 8), ('b', 9)]
+    """
+
+    name = "serial"
+
+    def run(self, fn, tasks, on_error: ErrorHandler = _default_error):
+        for key, args in tasks:
+            try:
+                result = fn(*args)
+            except (KeyboardInterrupt, ProblemError):
+                raise
+            except Exception as exc:  # noqa: BLE001 - reported like a Dask task error
+                result = on_error(key, _one_line(f"{type(exc).__name__}: {exc}"))
+            yield key, result
+
+
+class DaskEngine(Engine):
+    """Tasks on a Dask ``distributed`` cluster: a new local one or an existing one.
+
+    Parameters
+    ----------
+    scheduler : str
+        ``"local"`` (start a ``LocalCluster`` on 127.0.0.1) or a scheduler address such as
+        ``"tcp://10.0.0.5:8786"``.
+    workers : int
+        Worker processes of a local cluster (ignored for an existing cluster).
+    timeout : float
+        s to wait for an existing scheduler before giving up (one-line `ProblemError`).
+    retries : int
+        Re-runs of a task whose function raised.
+    """
+
+    def __init__(self, scheduler: str = "local", workers: int = 2, timeout: float = CONNECT_TIMEOUT,
+                 retries: int = RETRIES) -> None:
+        if int(workers) < 1:
+            raise ProblemError(f"--workers: {workers}: must be >= 1")
+        scheduler = str(scheduler).strip()
+        if scheduler != "local" and "://" not in scheduler:
+            raise ProblemError(f"--scheduler: {scheduler!r}: expected 'local' or an address "
+                               "such as tcp://HOST:PORT")
+        try:
+            import dask
+            from distributed import Client, LocalCluster
+        except ImportError as exc:  # pragma: no cover - a dependency of the package
+            raise ProblemError(f"--scheduler: Dask is not installed ({exc}); "
+                               "pip install 'dask[distributed]'") from None
+        self.retries = int(retries)
+        self.cluster = self.client = None
+        try:
+            if scheduler == "local":
+                import logging
+
+                # the scheduler of a local cluster lives in this process and reads this now
+                with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+                    self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1,
+                                                processes=True, host="127.0.0.1",
+                                                dashboard_address=None, silence_logs=logging.ERROR)
+                self.client = Client(self.cluster, timeout=timeout)
+                self.name = "local"
+            else:
+                try:
+                    self.client = Client(scheduler, timeout=timeout)
+                except Exception as exc:  # noqa: BLE001 - OSError, TimeoutError, bad address
+                    raise ProblemError(f"--scheduler {scheduler}: no Dask scheduler reachable within "
+                                       f"{timeout:g} s ({_one_line(exc)})") from None
+                self.name = scheduler
+        except BaseException:
+            self.close()
+            raise
+        self.workers = self._count_workers(int(workers))
+
+    def _count_workers(self, default: int) -> int:
+        try:
+            return max(1, len(self.client.scheduler_info().get("workers", {})))
+        except Exception:  # noqa: BLE001
+            return default
+
+    def worker_pids(self) -> dict:
+        """``{worker address: process id}`` of the cluster's workers (``Client.run(os.getpid)``)."""
+        return self.client.run(os.getpid)
+
+    def run(self, fn, tasks, on_error: ErrorHandler = _default_error):
+        from distributed import as_completed
+
+        token = uuid.uuid4().hex[:8]
+        keys: dict = {}
+        futures = []
+        for key, args in tasks:
+            fut = self.client.submit(fn, *args, key=f"{key}-{token}", pure=False, retries=self.retries)
+            keys[fut.key] = key
+            futures.append(fut)
+        try:
+            for fut in as_completed(futures):
+                key = keys[fut.key]
+                try:
+                    result = fut.result()
+                except Exception as exc:  # noqa: BLE001 - KilledWorker, the task's own error
+                    result = on_error(key, _one_line(f"{type(exc).__name__}: {exc}"))
+                fut.release()
+                yield key, result
+        finally:
+            for fut in futures:  # an interrupted run leaves nothing queued on the cluster
+                if not fut.done():
+                    fut.cancel()
+
+    def close(self) -> None:
+        client, cluster = getattr(self, "client", None), self.cluster
+        self.client = self.cluster = None
+        try:
+            if client is not None:
+                client.close()
+        finally:
+            if cluster is not None:
+                cluster.close()
+
+
+def make_engine(scheduler: str | None = None, workers: int = 1, timeout: float = CONNECT_TIMEOUT) -> Engine:
+    """The engine of the ``--scheduler`` / ``--workers`` options.
+
+    No scheduler and one worker: `SerialEngine`; no scheduler and ``workers > 1``: a local
+    Dask cluster of that many workers; ``"local"`` or an address: `DaskEngine`.
+
+    Examples
+    --------
+    >>> from hybrid_casadi.runs import make_engine
+    >>> make_engine(None, 1).name
+    'serial'
+    """
+    if int(workers) < 1:
+        raise ProblemError(f"--workers: {workers}: must be >= 1")
+    if scheduler is None:
+        if int(workers) == 1:
+            return SerialEngine()
+        scheduler = "local"
+    return DaskEngine(scheduler, workers, timeout)
