@@ -37,7 +37,22 @@ ALLOWED_FAILURES = 3
 RETRIES = 2
 """Re-runs of a task whose function raised (``Client.submit(retries=...)``)."""
 CONNECT_TIMEOUT = 10.0
-"""s: how long to wait for a ``--scheduler`` address to answer."""
+"""s: how long to wait for a ``--scheduler`` address to answer (the environment variable
+``HYBRID_CASADI_CONNECT_TIMEOUT`` overrides it)."""
+
+
+def connect_timeout() -> float:
+    """s: `CONNECT_TIMEOUT`, or ``HYBRID_CASADI_CONNECT_TIMEOUT`` when set to a positive number."""
+    text = os.environ.get("HYBRID_CASADI_CONNECT_TIMEOUT")
+    if text is None:
+        return CONNECT_TIMEOUT
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not value > 0:
+        raise ProblemError(f"HYBRID_CASADI_CONNECT_TIMEOUT={text!r}: expected a positive number of seconds")
+    return value
 
 ErrorHandler = Callable[[str, str], Any]
 
@@ -116,14 +131,16 @@ class DaskEngine(Engine):
         ``"tcp://10.0.0.5:8786"``.
     workers : int
         Worker processes of a local cluster (ignored for an existing cluster).
-    timeout : float
-        s to wait for an existing scheduler before giving up (one-line `ProblemError`).
+    timeout : float, optional
+        s to wait for an existing scheduler before giving up (one-line `ProblemError`);
+        default `connect_timeout`.
     retries : int
         Re-runs of a task whose function raised.
     """
 
-    def __init__(self, scheduler: str = "local", workers: int = 2, timeout: float = CONNECT_TIMEOUT,
+    def __init__(self, scheduler: str = "local", workers: int = 2, timeout: float | None = None,
                  retries: int = RETRIES) -> None:
+        timeout = connect_timeout() if timeout is None else float(timeout)
         if int(workers) < 1:
             raise ProblemError(f"--workers: {workers}: must be >= 1")
         scheduler = str(scheduler).strip()
@@ -206,7 +223,7 @@ class DaskEngine(Engine):
                 cluster.close()
 
 
-def make_engine(scheduler: str | None = None, workers: int = 1, timeout: float = CONNECT_TIMEOUT) -> Engine:
+def make_engine(scheduler: str | None = None, workers: int = 1, timeout: float | None = None) -> Engine:
     """The engine of the ``--scheduler`` / ``--workers`` options.
 
     No scheduler and one worker: `SerialEngine`; no scheduler and ``workers > 1``: a local

@@ -1,0 +1,214 @@
+"""The Dask engine (hybrid_casadi.runs) on a real cluster: a ``distributed.LocalCluster`` of 2
+worker processes (one thread each) on 127.0.0.1, started and stopped here.
+
+* a small workspace and a small batch give the same results on the cluster as serially;
+* a worker killed (SIGKILL) mid-run loses nothing: its tasks are rescheduled;
+* a rerun resumes (finished tasks are not recomputed);
+* an unreachable scheduler is exit 2 with one line;
+* the arcs of met directions against a brute-force count.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+from helpers import PROBLEMS, run_cli
+
+import hybrid_casadi as hc
+from hybrid_casadi import mech_workspace as mw
+from hybrid_casadi.batch import run_batch, solve_case
+from hybrid_casadi.runs import DaskEngine, SerialEngine, make_engine
+from hybrid_casadi.validation import ProblemError
+
+PAPER = PROBLEMS / "paper.toml"
+R_SMALL = [0.01, 0.025, 0.06]  # inside the band, at the paper's 25 mm, near r_d
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """One LocalCluster of 2 workers for the module (the kill test runs last)."""
+    with DaskEngine("local", 2) as engine:
+        assert engine.workers == 2
+        yield engine
+
+
+def _same_points(a: dict, b: dict) -> None:
+    assert [(p["r"], p["plane"]) for p in a["points"]] == [(p["r"], p["plane"]) for p in b["points"]]
+    for p, q in zip(a["points"], b["points"], strict=True):
+        assert p["statuses"] == q["statuses"]
+        assert p["met"] == pytest.approx(q["met"], abs=1e-12)
+        assert p["largest_arc"] == q["largest_arc"] and p["met_measure"] == q["met_measure"]
+        assert p["closed_form_range"] == q["closed_form_range"]
+
+
+# ---------------------------------------------------------------------- arcs (pure)
+def _brute_arcs(flags):
+    """Largest arc by trying every start and length (independent of `arcs`' walk)."""
+    k = len(flags)
+    best = 0
+    for start in range(k):
+        for length in range(1, k + 1):
+            if all(flags[(start + j) % k] for j in range(length)):
+                best = max(best, length)
+    return best * 2 * math.pi / k, sum(flags) * 2 * math.pi / k
+
+
+@pytest.mark.parametrize("k", [4, 5, 8])
+def test_arcs_match_brute_force(k):
+    for flags in itertools.product([False, True], repeat=k):
+        assert mw.arcs(flags) == pytest.approx(_brute_arcs(list(flags)), abs=1e-12)
+
+
+def test_free_and_planes_validated():
+    with pytest.raises(ProblemError, match="--free"):
+        mw.parse_free("tension,warp")
+    with pytest.raises(ProblemError, match="insertion"):
+        mw.fallback_solve_circle(hc.load_problem(PAPER), [0.02, 0, 0.09], "front", 4, "sequential",
+                                 ("tension", "rotation", "magnet-direction", "insertion"))
+    v = [mw.plane_direction("side", a) for a in mw.circle_angles(4)]
+    assert np.allclose(v, [[0, 0, 1], [1, 0, 0], [0, 0, -1], [-1, 0, 0]], atol=1e-15)
+
+
+# ---------------------------------------------------------------------- same results
+def test_workspace_on_cluster_matches_serial(cluster, tmp_path):
+    """3 r x 8 directions x 2 planes (closed-form circles: exact, so 'identical' is exact)."""
+    p = hc.load_problem(PAPER)
+    serial = mw.compute(p, "closed-form", R_SMALL, directions=8, engine=SerialEngine())
+    dask = mw.compute(p, "closed-form", R_SMALL, directions=8, engine=cluster, out=tmp_path)
+    _same_points(serial, dask)
+    assert dask["run"]["computed"] == 6 and dask["run"]["workers"] == 2
+    # the closed form's own check: at 25 mm (inside the band) its range is the full circle
+    assert all(q["closed_form_range"] == pytest.approx(2 * math.pi) for q in dask["points"] if q["r"] < 0.05)
+    # a met direction of the closed-form circle is an exact closed-form IK solution
+    met = next(q for q in dask["points"] if q["met"])
+    target = mw.target_point(p, met["r"], dask["depth"])
+    ik = hc.inverse(p, target, mw.plane_direction(met["plane"], met["met"][0]), model="closed-form")
+    assert ik.position_error < 1e-9
+    written = json.loads((tmp_path / "workspace.json").read_text())
+    assert written["points"] == json.loads(json.dumps(dask["points"]))
+    rows = (tmp_path / "workspace.csv").read_text().splitlines()
+    assert rows[0].startswith("depth,r,plane,directions,met_count") and len(rows) == 7
+
+
+def _small_batch(tmp_path, values, model_axis="tube.tendons.0.tension", nodes=8):
+    body = (f'base = "{PAPER.as_posix()}"\n[axes]\n"{model_axis}" = {values}\n'
+            f'"magnet.direction" = [[0, 1, 0], [0, 0, -1]]\n[set]\n"solver.nodes" = {nodes}\n')
+    path = tmp_path / "small.toml"
+    path.write_text(body, encoding="utf-8")
+    return path
+
+
+def test_batch_on_cluster_matches_serial(cluster, tmp_path):
+    batch = _small_batch(tmp_path, [0.0, 6.0])
+    serial = run_batch(batch, "sequential", tmp_path / "serial", progress=False)
+    dask = run_batch(batch, "sequential", tmp_path / "dask", progress=False,
+                     scheduler=cluster.cluster.scheduler_address)
+    assert serial["solved"] == dask["solved"] == 4
+    for k in range(4):
+        a, b = serial["records"][k], dask["records"][k]
+        assert np.allclose(a["tip"], b["tip"], atol=1e-9) and np.allclose(a["balls"], b["balls"], atol=1e-9)
+    # a rerun on the cluster reuses every case
+    again = run_batch(batch, "sequential", tmp_path / "dask", progress=False,
+                      scheduler=cluster.cluster.scheduler_address)
+    assert again["reused"] == [0, 1, 2, 3]
+
+
+# ---------------------------------------------------------------------- resume
+def test_resume_recomputes_nothing_finished(cluster, tmp_path):
+    p = hc.load_problem(PAPER)
+    first = mw.compute(p, "closed-form", R_SMALL, directions=8, engine=cluster, out=tmp_path)
+    files = sorted((tmp_path / "tasks").glob("*.json"))
+    assert len(files) == 6 and first["run"]["computed"] == 6
+    stamps = {f: f.stat().st_mtime_ns for f in files}
+    time.sleep(0.05)
+    second = mw.compute(p, "closed-form", R_SMALL, directions=8, engine=cluster, out=tmp_path)
+    assert second["run"]["computed"] == 0 and second["run"]["reused"] == 6
+    assert {f: f.stat().st_mtime_ns for f in files} == stamps  # nothing rewritten
+    _same_points(first, second)
+    # one task lost, one task's inputs changed (another problem): exactly those rerun
+    files[0].unlink()
+    third = mw.compute(p, "closed-form", R_SMALL, directions=8, engine=SerialEngine(), out=tmp_path)
+    assert third["run"]["computed"] == 1
+    moved = hc.load_problem(PAPER, ["chain.extended_balls=5"])
+    fourth = mw.compute(moved, "closed-form", R_SMALL, directions=8, out=tmp_path)
+    assert fourth["run"]["computed"] == 6
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert len(manifest["tasks"]) == 6 and all(t["status"] == "done" for t in manifest["tasks"].values())
+
+
+# ---------------------------------------------------------------------- unreachable scheduler
+def test_unreachable_scheduler_is_one_line_exit_2(tmp_path, monkeypatch):
+    monkeypatch.setenv("HYBRID_CASADI_CONNECT_TIMEOUT", "1")
+    t0 = time.perf_counter()
+    res = run_cli("workspace", PAPER, "--model", "sequential", "--scheduler", "tcp://127.0.0.1:9",
+                  "--out", tmp_path, timeout=120)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
+    assert "tcp://127.0.0.1:9" in lines[0] and "no Dask scheduler reachable" in lines[0]
+    assert time.perf_counter() - t0 < 60
+    res = run_cli("batch", PROBLEMS / "experiments_24.toml", "--scheduler", "nonsense", "--out", tmp_path)
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    with pytest.raises(ProblemError, match="--workers"):
+        make_engine(None, 0)
+
+
+def test_closed_form_workspace_cli_unchanged_and_mech_options_need_model():
+    res = run_cli("workspace", PAPER, "--json")
+    assert res.returncode == 0
+    assert json.loads(res.stdout) == json.loads(hc.workspace(hc.load_problem(PAPER)).to_json())
+    res = run_cli("workspace", PAPER, "--model", "closed-form", "--directions", "8")
+    assert res.returncode == 2 and "--directions needs --model" in res.stderr
+
+
+# ---------------------------------------------------------------------- mechanics on the cluster
+@pytest.mark.slow
+def test_mechanics_workspace_on_cluster_matches_serial_and_builds_once(cluster, tmp_path):
+    """Sequential IK circles (6 nodes, K = 4, one r, both planes): the same statuses and
+    errors on the cluster as serially; each worker compiles its NLPs only once."""
+    p = hc.load_problem(PAPER, ["solver.nodes=6"])
+    kw = {"r_values": [0.025], "directions": 4}
+    serial = mw.compute(p, "sequential", engine=SerialEngine(), **kw)
+    dask = mw.compute(p, "sequential", engine=cluster, out=tmp_path, **kw)
+    _same_points(serial, dask)
+    for name in ("position_error", "direction_error"):
+        a = [e[name] for f in sorted((tmp_path / "tasks").glob("*.json"))
+             for e in json.loads(f.read_text())["result"]["directions"]]
+        assert all(x is not None for x in a)
+    # rerun with force on the same workers: their caches hold every structure now
+    again = mw.compute(p, "sequential", engine=cluster, out=tmp_path, force=True, **kw)
+    assert sum(again["run"]["nlp_builds"].values()) == 0
+    _same_points(serial, again)
+
+
+def test_killed_worker_loses_no_result(cluster, tmp_path):
+    """SIGKILL one worker process after the first result: every case still arrives (the
+    scheduler reschedules the dead worker's tasks), equal to the serial results."""
+    batch = _small_batch(tmp_path, [0.0, 2.0, 4.0, 6.0, 8.0])  # the structure of the batch test
+    from hybrid_casadi.batch import load_batch
+
+    b = load_batch(batch)
+    tasks = [(f"case{c.index}", ((c.index, c.doc, "sequential",
+                                  {"inputs": c.inputs, "set": [], "base": str(b.base_path), "sha": c.sha}),))
+             for c in b.cases]
+    serial = dict(SerialEngine().run(solve_case, tasks))
+    pids = cluster.worker_pids()
+    assert len(set(pids.values())) == 2 and os.getpid() not in pids.values()
+    got, killed = {}, None
+    for key, record in cluster.run(solve_case, tasks):
+        got[key] = record
+        if killed is None:
+            killed = next(iter(pids.values()))
+            os.kill(killed, signal.SIGKILL)
+    assert killed is not None and sorted(got) == sorted(serial)
+    for key, record in got.items():
+        assert record["status"] == "solved", record.get("reason")
+        assert np.allclose(record["tip"], serial[key]["tip"], atol=1e-9)
+    assert killed not in cluster.worker_pids().values()  # it really died (a nanny restarted it)
