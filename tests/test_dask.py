@@ -204,8 +204,10 @@ def test_killed_worker_loses_no_result(cluster, tmp_path):
     got, killed = {}, None
     for key, record in cluster.run(solve_case, tasks):
         got[key] = record
-        if killed is None:
-            killed = next(iter(pids.values()))
+        if killed is None:  # kill a worker that is running a task now
+            busy = [w for w, keys in cluster.client.processing().items() if keys and w in pids]
+            assert busy, "no worker busy after the first result: the run is too short to test"
+            killed = pids[busy[0]]
             os.kill(killed, signal.SIGKILL)
     assert killed is not None and sorted(got) == sorted(serial)
     for key, record in got.items():
