@@ -258,8 +258,8 @@ def arcs(met: Sequence[bool]) -> tuple[float, float]:
     --------
     >>> from hybrid_casadi.mech_workspace import arcs
     >>> import math
-    >>> [round(x / math.pi, 3) for x in arcs([True, False, True, True, False, False, False, True])]
-    [0.75, 1.0]
+    >>> [round(x / math.pi, 3) for x in arcs([True, False, True, True, False, False, True, True])]
+    [0.75, 1.25]
     """
     flags = [bool(m) for m in met]
     k = len(flags)
