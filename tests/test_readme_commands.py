@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PLACEHOLDERS = {"X", "Y", "Z", "VX", "VY", "VZ", "FILE", "DIR", "PROBLEM", "BATCH", "K", "N"}
+PLACEHOLDERS = {"X", "Y", "Z", "VX", "VY", "VZ", "FILE", "DIR", "PROBLEM", "BATCH", "K", "N", "R", "tcp://SCHEDULER:8786"}
 
 
 def readme_commands() -> list[str]:
@@ -47,7 +47,8 @@ def test_the_readme_has_runnable_commands():
 
 
 def _param(cmd: str):
-    slow = cmd.startswith("hybrid-casadi batch")
+    slow = cmd.startswith(("hybrid-casadi batch", "hybrid-casadi calibrate")) or (
+        cmd.startswith("hybrid-casadi workspace") and "--model" in cmd)  # many solves
     return pytest.param(cmd, marks=[pytest.mark.slow] if slow else [], id=cmd[:70])
 
 

@@ -21,6 +21,8 @@ def register(sub) -> None:
                    help="measured positions (m; columns case, tube_tip_proxy_x/y/z, tip_x/y/z): "
                         "writes errors.csv and table.md (Table I)")
     b.add_argument("--workers", type=int, default=1, metavar="N", help="worker processes")
+    b.add_argument("--scheduler", default=None, metavar="ADDRESS|local",
+                   help="run the cases on Dask: 'local' (a LocalCluster of --workers on 127.0.0.1) or tcp://HOST:PORT")
     b.add_argument("--force", action="store_true", help="recompute finished cases")
     b.add_argument("--plots", action="store_true", help="write each case's front/side view and summary.png")
     b.add_argument("--uncertainty", default=None, metavar="FILE",
