@@ -19,7 +19,7 @@ import itertools
 from collections.abc import Mapping, Sequence
 
 from .params import Problem
-from .results import ForwardResult, IKResult, WorkspaceResult
+from .results import ForwardResult, IKResult, Result, WorkspaceResult
 from .validation import ProblemError
 
 MODELS = ("closed-form", "sequential", "coupled")
@@ -195,8 +195,24 @@ def inverse(problem: Problem, goal, direction, model: str = "sequential", *,
     return IKResult(ik_result(problem, goal, direction, model=model, place_magnet=place_magnet, warm=warm))
 
 
-def workspace(problem: Problem) -> WorkspaceResult:
-    """The paper's dexterous workspace (section IV): alpha_M(r), beta_M(r) of the closed form.
+def workspace(problem: Problem, model: str = "closed-form", *, r_values=None, depths=None,
+              directions: int = 24, free=None, scheduler: str | None = None, workers: int = 1,
+              out=None, force: bool = False):
+    """The dexterous workspace: alpha_M(r), beta_M(r) (paper section IV, Fig. 3(c)).
+
+    Parameters
+    ----------
+    problem : Problem
+    model : {"closed-form", "sequential", "coupled"}
+        ``"closed-form"``: the paper's closed-form ranges (a `WorkspaceResult`). A mechanics
+        model: for each target (r from the axis, at each depth) the circle of ``directions``
+        approach directions is solved by inverse kinematics in the front and the side plane
+        (`hybrid_casadi.mech_workspace.compute`), on the engine chosen by ``scheduler`` /
+        ``workers`` (serial, a local Dask cluster, or ``"tcp://HOST:PORT"``); returns a
+        `Result` whose data is ``workspace.json`` (met angles, largest arc, met measure and
+        the closed form's range per r and plane, rad; r and depth in m).
+    r_values, depths, directions, free, out, force
+        As the ``workspace --model`` options (m; ``out`` the run directory, resumable).
 
     Examples
     --------
@@ -205,10 +221,18 @@ def workspace(problem: Problem) -> WorkspaceResult:
     >>> print(f"r_d = {w.r_d * 1e3:.1f} mm, band {w.dexterous_band.round(4).tolist()} m")
     r_d = 64.7 mm, band [0.0032, 0.0615] m
     """
-    from .closedform import workspace_result
+    check_model(model)
+    if model == "closed-form":
+        from .closedform import workspace_result
 
-    validate_problem(problem)
-    return WorkspaceResult(workspace_result(problem))
+        return WorkspaceResult(workspace_result(problem))
+    from . import mech_workspace
+    from .runs import make_engine
+
+    with make_engine(scheduler, workers) as engine:
+        doc = mech_workspace.compute(problem, model, r_values=r_values, depths=depths, directions=directions,
+                                     free=free, engine=engine, out=out, force=force)
+    return Result(doc)
 
 
 def _scalar(value):
