@@ -30,6 +30,23 @@ class SolveReport:
     seconds: float
     max_violation: float
 
+    stable: bool | None = None
+    """Strict local minimum (`hybrid_casadi.statics.ForwardModel.judge`); None: not judged."""
+
+    @property
+    def min_eig(self) -> float:
+        """Smallest eigenvalue of the reduced Hessian relative to the largest (a diagnostic;
+        computed on first access when the judge left it pending)."""
+        value = self.__dict__.get("_min_eig", float("nan"))
+        if callable(value):
+            value = self.__dict__["_min_eig"] = float(value())
+        return value
+
+    @min_eig.setter
+    def min_eig(self, value) -> None:
+        """A number, or a callable computing it when first read."""
+        self.__dict__["_min_eig"] = value
+
     def as_dict(self) -> dict:
         return {"status": self.status, "iterations": int(self.iterations),
                 "seconds": float(self.seconds), "max_violation": float(self.max_violation)}

@@ -17,7 +17,15 @@ from .packing import Pack
 from .params import Problem
 from .rotations import quat_to_rot_np
 from .solve import CompiledNLP, SolveReport, ipopt_options
-from .stability import reduced_hessian_min_eig, to_scipy
+from .stability import (
+    StageLayout,
+    StructuredTest,
+    Undecided,
+    reduced_hessian_min_eig,
+    single_thread,
+    sparse_min_eig,
+    to_scipy,
+)
 from .tube import constant_strain_guess, tube_parameters
 
 _CACHE: dict = {}
@@ -143,9 +151,10 @@ class ForwardModel:
 
     # ------------------------------------------------------------------ stability
     def judge(self, rep: SolveReport, p) -> SolveReport:
-        """Attach `stable` and `min_eig` to a report (False / nan when IPOPT failed)."""
+        """Attach `stable` and `min_eig` to a report (False / nan when IPOPT failed); the
+        eigenvalue, a diagnostic, is computed when first read (`SolveReport.min_eig`)."""
         if rep.success:
-            rep.stable, rep.min_eig = self.stability(rep.x, p, rep.lam_g)
+            rep.stable, rep.min_eig = self._stability_functions().decide(rep.x, p, rep.lam_g)
         else:
             rep.stable, rep.min_eig = False, float("nan")
         return rep
@@ -157,9 +166,12 @@ class ForwardModel:
         the equality and active inequality constraints. Sequential: the tube's energy on
         its kinematics and the chain's energy on the chain constraints (tube held).
         """
+        return self._stability_functions()(x, p, lam_g)
+
+    def _stability_functions(self) -> _StabilityFunctions:
         if self._stability is None:
             self._stability = _StabilityFunctions(self)
-        return self._stability(x, p, lam_g)
+        return self._stability
 
 
 def _sequential_hessian(x, p, f, g, kkt_rows: slice) -> ca.Function:
@@ -183,6 +195,16 @@ def _sequential_hessian(x, p, f, g, kkt_rows: slice) -> ca.Function:
 
 
 class _StabilityFunctions:
+    """The second-order test of one `ForwardModel` (`hybrid_casadi.stability`).
+
+    Tube and coupled models: the structured test (`stability.StructuredTest`: a Riccati
+    recursion over the intervals and a small dense border for the chain), the dense
+    reference `stability.reduced_hessian_min_eig` when it cannot decide. The reported
+    eigenvalue (`sparse_min_eig`) is left to be computed when first read. Sequential: the
+    tube-alone model's test on its own solution, and the chain's small reduced Hessian (the
+    tube held), densely.
+    """
+
     def __init__(self, fm: ForwardModel):
         mech, st = fm.mech, fm.structure
         x, p = fm.x_sym, fm.p_sym
@@ -201,31 +223,111 @@ class _StabilityFunctions:
             lam_c = ca.vertcat(lam[fm.eq_rows], lam[fm.ineq_rows])
             lc = fm.f_sym + ca.dot(lam_c, rows)
             self.h_chain = ca.Function("h_chain", [x, p, lam], [ca.hessian(lc, z)[0], ca.jacobian(rows, z)])
-        else:  # reuse the solver's own derivative functions (no second build)
-            self.hess_l = fm.nlp.solver.get_function("nlp_hess_l")
-            self.jac_g = fm.nlp.solver.get_function("nlp_jac_g")
+            return
+        # reuse the solver's own derivative functions (no second build)
+        self.hess_l = fm.nlp.solver.get_function("nlp_hess_l")
+        self.jac_g = fm.nlp.solver.get_function("nlp_jac_g")
+        hr, hc = self.hess_l.sparsity_out(0).get_triplet()
+        jr, jc = self.jac_g.sparsity_out(1).get_triplet()
+        v = fm.var
+        self.layout = lay = StageLayout(st.tube.intervals, v.blocks["tube_X"][0], v.blocks["tube_Y"][0],
+                                        v.blocks["tube_W"][0], v.size)
+        try:
+            self.test = StructuredTest(lay, hr, hc, jr, jc, fm.n_tube_rows)
+        except Undecided:
+            self.test = None
+        # the KKT matrix interval by interval (banded), then the chain's variables and rows
+        per = [np.concatenate([lay.stage[j], lay.node[j], v.size + lay.rows[j]]) for j in range(lay.n)]
+        self.kkt_order_head = np.concatenate([*per, lay.others])
+        # fast evaluation: CasADi writes the nonzeros straight into numpy buffers
+        hs, js = self.hess_l.sparsity_out(0), self.jac_g.sparsity_out(1)
+        self._h_pattern = tuple(np.asarray(a) for a in hs.get_ccs())
+        self._j_pattern = tuple(np.asarray(a) for a in js.get_ccs())
+        self._h_nz, self._j_nz = np.zeros(hs.nnz()), np.zeros(js.nnz())
+        self._g_out = np.zeros(fm.g_sym.numel())
+        self._x_in, self._p_in = np.zeros(fm.var.size), np.zeros(fm.par.size)
+        self._lam_in, self._one = np.zeros(fm.g_sym.numel()), np.ones(1)
+        self._h_buf, self._h_eval = self.hess_l.buffer()
+        for i, arr in enumerate((self._x_in, self._p_in, self._one, self._lam_in)):
+            self._h_buf.set_arg(i, memoryview(arr))
+        self._h_buf.set_res(0, memoryview(self._h_nz))
+        self._j_buf, self._j_eval = self.jac_g.buffer()
+        self._j_buf.set_arg(0, memoryview(self._x_in))
+        self._j_buf.set_arg(1, memoryview(self._p_in))
+        self._j_buf.set_res(0, memoryview(self._g_out))
+        self._j_buf.set_res(1, memoryview(self._j_nz))
 
-    def __call__(self, x, p, lam_g):
+    def _derivatives(self, x, p, lam_g) -> tuple[np.ndarray, np.ndarray]:
+        """Nonzeros (CasADi's column-major order) of the Lagrangian Hessian (upper triangle)
+        and of the constraint Jacobian at (x, p, lam_g), copies."""
+        self._x_in[:] = x
+        self._p_in[:] = p
+        self._lam_in[:] = lam_g
+        self._h_eval()
+        self._j_eval()
+        return self._h_nz.copy(), self._j_nz.copy()
+
+    def __call__(self, x, p, lam_g) -> tuple[bool, float]:
+        stable, eig = self.decide(x, p, lam_g)
+        return stable, float(eig() if callable(eig) else eig)
+
+    def _active_rows(self, x, p, lam_g) -> np.ndarray:
         fm = self.fm
         g = np.asarray(fm.nlp.g_function(x, p)).ravel()
         ineq = np.arange(fm.g_sym.numel())[fm.ineq_rows]
-        active_ineq = ineq[(g[ineq] < 1e-7) & (lam_g[ineq] < -1e-10)] if ineq.size else ineq
+        return ineq[(g[ineq] < 1e-7) & (lam_g[ineq] < -1e-10)] if ineq.size else ineq
+
+    def decide(self, x, p, lam_g):
+        """(stable, eigenvalue or a callable computing it)."""
+        fm = self.fm
+        x, lam_g = np.asarray(x, float), np.asarray(lam_g, float)
         if fm.structure.model == "sequential":
+            active_ineq = self._active_rows(x, p, lam_g)
             lam_tube = x[fm.var.slice("tube_lam")]
-            _, e_tube = self.tube_model.stability(x[: self.ny], p[: self.np_tube], lam_tube)
+            tube_stable, e_tube = self.tube_model._stability_functions().decide(
+                x[: self.ny], p[: self.np_tube], lam_tube)
             h, j = (to_scipy(a) for a in self.h_chain(x, p, lam_g))
             n_eq = fm.eq_rows.stop - fm.eq_rows.start
             keep = np.concatenate([np.arange(n_eq), n_eq + (active_ineq - fm.ineq_rows.start)])
             e_chain = reduced_hessian_min_eig(h.toarray(), j[keep], [], [])
-            e = min(e_tube, e_chain)
-        else:
-            h = to_scipy(self.hess_l(x, p, 1.0, lam_g))  # upper triangle
-            h = h + sp.triu(h, 1).T
-            j = to_scipy(self.jac_g(x, p)[1])
-            n_eq = fm.ineq_rows.start
-            keep = np.concatenate([np.arange(n_eq), active_ineq]).astype(int)
-            e = reduced_hessian_min_eig(h, j.tocsr()[keep], self.tube_states, np.arange(fm.n_tube_rows))
-        return bool(e > 1e-9), float(e)
+            if not callable(e_tube):
+                e = min(e_tube, e_chain)
+                return bool(e > 1e-9), e
+            return bool(tube_stable and e_chain > 1e-9), lambda: min(e_tube(), e_chain)
+        ineq_rows = self._active_rows(x, p, lam_g) if fm.ineq_rows.stop > fm.ineq_rows.start else np.zeros(0, int)
+        rows = np.concatenate([np.arange(fm.n_tube_rows, fm.ineq_rows.start), ineq_rows]).astype(int)
+        h_nz, j_nz = self._derivatives(x, p, lam_g)
+        stable = None
+        if self.test is not None:
+            try:
+                with single_thread():
+                    stable = self.test(h_nz, j_nz, rows)
+            except Undecided:
+                pass
+
+        def matrices():
+            h = sp.csc_matrix((h_nz, self._h_pattern[1], self._h_pattern[0]), shape=(fm.var.size,) * 2)
+            h = h + sp.triu(h, 1).T  # upper triangle to full
+            keep = np.concatenate([np.arange(fm.n_tube_rows), rows]).astype(int)
+            j = sp.csc_matrix((j_nz, self._j_pattern[1], self._j_pattern[0]),
+                              shape=(fm.g_sym.numel(), fm.var.size)).tocsr()[keep]
+            return h.tocsr(), j
+
+        if stable is None:  # the dense reference decides
+            h, j = matrices()
+            e = reduced_hessian_min_eig(h, j, self.tube_states, np.arange(fm.n_tube_rows))
+            return bool(e > 1e-9), e
+        order = np.concatenate([self.kkt_order_head, fm.var.size + fm.n_tube_rows + np.arange(rows.size)])
+
+        def eigenvalue() -> float:
+            h, j = matrices()
+            try:
+                with single_thread():
+                    return sparse_min_eig(h, j, stable, order)
+            except Undecided:
+                return reduced_hessian_min_eig(h, j, self.tube_states, np.arange(fm.n_tube_rows))
+
+        return stable, eigenvalue
 
 
 def get_model(structure: HybridStructure, tol: float, max_iter: int) -> ForwardModel:
