@@ -190,7 +190,7 @@ class StageLayout:
 
 
 def riccati(HB: np.ndarray, HN: np.ndarray, JB: np.ndarray, shift: float,
-            rhs: tuple[np.ndarray, np.ndarray] | None = None):
+            rhs: tuple[np.ndarray, np.ndarray] | None = None, indefinite: bool = False):
     """Positive definiteness of the tube's reduced Hessian by a backward Riccati recursion.
 
     The collocation rows of interval j give the stage states and the next node state as
@@ -215,10 +215,14 @@ def riccati(HB: np.ndarray, HN: np.ndarray, JB: np.ndarray, shift: float,
     rhs : optional (bS (n, 26, k), bN (n, 7, k)): also solve min 1/2 t^T H t - b^T t on the
         constraints' tangent space; returns its t in the same layout.
 
+    indefinite : pivot by symmetric eigen-decompositions (any nonsingular pivots; raises
+        `Undecided` on a singular one) instead of Cholesky.
+
     Returns
     -------
-    ok : bool
-        Every pivot positive definite.
+    ok : bool, or int when `indefinite`
+        Every pivot positive definite; or the number of negative eigenvalues of Z^T H Z - shift I
+        (the sum over the pivots, Sylvester's law of inertia).
     solution : (tS, tN) or None
     """
     n = HB.shape[0]
@@ -243,31 +247,43 @@ def riccati(HB: np.ndarray, HN: np.ndarray, JB: np.ndarray, shift: float,
         pv = -bN[n - 1]
     P = HN[n - 1].copy()
     x, w = slice(0, STATE), slice(STATE, None)
+    negative = 0
     for j in range(n - 1, -1, -1):
         Aj = A[j]
         PA = P @ Aj
         Qj = Q[j] + Aj.T @ PA
-        try:
-            Lw = np.linalg.cholesky(Qj[w, w])
-        except np.linalg.LinAlgError:
-            return False, None
+        # the pivot as Q_ww^{-1} = Li^T diag(sgn) Li: Cholesky, or (indefinite) eigenvectors
+        if indefinite:
+            ev, V = np.linalg.eigh(Qj[w, w])
+            if np.abs(ev).min() <= 1e-13 * max(float(np.abs(ev).max()), 1e-300):
+                raise Undecided("singular pivot")
+            sgn = np.sign(ev)
+            negative += int(np.sum(ev < 0))
+            Li = (V / np.sqrt(np.abs(ev))).T
+        else:
+            try:
+                Lw = np.linalg.cholesky(Qj[w, w])
+            except np.linalg.LinAlgError:
+                return False, None
+            sgn = 1.0
+            Li = np.linalg.inv(Lw)  # 12 x 12 (numpy: no thread start-up of scipy's LAPACK calls)
         if j == 0:
             if rhs is not None:
                 qj = q[0] + Aj.T @ pv
-                Li = np.linalg.inv(Lw)
-                feeds[0] = Li.T @ (Li @ qj[w])
+                feeds[0] = Li.T @ (sgn[:, None] * (Li @ qj[w]) if indefinite else Li @ qj[w])
             break
-        Li = np.linalg.inv(Lw)  # 12 x 12 (numpy: no thread start-up of scipy's LAPACK calls)
         Kx = Li @ Qj[w, x]  # L^{-1} Q_wx
-        P = Qj[x, x] - Kx.T @ Kx + HN[j - 1]
+        sKx = (sgn[:, None] * Kx) if indefinite else Kx
+        P = Qj[x, x] - Kx.T @ sKx + HN[j - 1]
         if rhs is not None:
             qj = q[j] + Aj.T @ pv
             kq = Li @ qj[w]
-            pv = qj[x] - Kx.T @ kq - bN[j - 1]
-            gains[j] = Li.T @ Kx  # Q_ww^{-1} Q_wx
-            feeds[j] = Li.T @ kq  # Q_ww^{-1} q_w
+            skq = (sgn[:, None] * kq) if indefinite else kq
+            pv = qj[x] - Kx.T @ skq - bN[j - 1]
+            gains[j] = Li.T @ sKx  # Q_ww^{-1} Q_wx
+            feeds[j] = Li.T @ skq  # Q_ww^{-1} q_w
     if rhs is None:
-        return True, None
+        return (negative if indefinite else True), None
     k = bS.shape[2]
     tS = np.empty((n, STAGE + STRAIN, k))
     tN = np.empty((n, STATE, k))
@@ -278,7 +294,7 @@ def riccati(HB: np.ndarray, HN: np.ndarray, JB: np.ndarray, shift: float,
         tS[j] = T[j] @ z
         xj = A[j] @ z
         tN[j] = xj
-    return True, (tS, tN)
+    return (negative if indefinite else True), (tS, tN)
 
 
 class StructuredTest:
@@ -295,9 +311,11 @@ class StructuredTest:
              [E,  -W,   0 ],      W = L Z G^{-1} Z^T L^T (the tube's reduced inverse on u),
              [N,   0,   0 ]]      N = chain rows over (u, z), E = [I 0]
 
-    and the equilibrium is a strict local minimum iff G (the tube's reduced Hessian) is
-    positive definite and S has exactly dim(u) + dim(z) positive and dim(u) + rows negative
-    eigenvalues. Undecidable cases (a zero eigenvalue of S, a singular pivot) raise
+    and the equilibrium is a strict local minimum iff K has as many positive eigenvalues as
+    variables: iff S has dim(u) + dim(z) + neg(G) positive eigenvalues, neg(G) the negative
+    eigenvalues of G (the tube block's reduced Hessian, which the chain's terms may leave
+    indefinite; counted by an indefinite `riccati`). Undecidable cases (a zero eigenvalue of
+    S, a singular pivot) raise
     `Undecided`.
     """
 
@@ -354,9 +372,11 @@ class StructuredTest:
         cols = self.j_cols[kr]
         tube_c = lay.tube[cols]
         np.add.at(Lmat, (nS + r_loc[tube_c], cols[tube_c]), j_nz[kr][tube_c])
-        ok, sol = riccati(HB, HN, JB, delta, rhs=(Lmat.T[lay.stage], Lmat.T[lay.node]))
-        if not ok:
-            raise Undecided("the tube's own reduced Hessian is not positive definite")
+        rhs = (Lmat.T[lay.stage], Lmat.T[lay.node])
+        ok, sol = riccati(HB, HN, JB, delta, rhs=rhs)
+        neg_g = 0
+        if not ok:  # the tube's block alone is indefinite: count its negative pivots
+            neg_g, sol = riccati(HB, HN, JB, delta, rhs=rhs, indefinite=True)
         tS, tN = sol
         t = np.zeros((lay.nx, nu))
         t[lay.stage] = tS
@@ -391,7 +411,9 @@ class StructuredTest:
         if np.any(np.abs(ev) <= tiny):
             raise Undecided("zero eigenvalue in the border (dependent constraints?)")
         n_pos = int(np.sum(ev > 0))
-        return n_pos == dim
+        # In(K) = In(K_tube) + In(S), In(K_tube) = (m + 12 n - neg_g, m + neg_g, 0): stable iff
+        # K has as many positive eigenvalues as variables
+        return n_pos == dim + neg_g
 
 
 def sparse_min_eig(H, J, stable: bool, order: np.ndarray | None = None, tol: float = 1e-8) -> float:
@@ -402,7 +424,8 @@ def sparse_min_eig(H, J, stable: bool, order: np.ndarray | None = None, tol: flo
     The x part of [[H, J^T], [J, 0]]^{-1} [v; 0] is Q (Q^T H Q)^{-1} Q^T v (Nocedal & Wright
     2006, section 16.2), whose largest eigenvalue is 1 / lambda_min when Q^T H Q is positive
     definite (shift-invert Lanczos at 0, fast when lambda_min is the smallest in magnitude);
-    the largest |eigenvalue| (to about 4 digits) and, when the equilibrium is not `stable`
+    the largest |eigenvalue| (Lanczos stopped at a relative change of 1e-4: the result to
+    about 1e-2 relative, a diagnostic) and, when the equilibrium is not `stable`
     (decided by the caller), the smallest are those of P H P, P = I - J^T (J J^T)^{-1} J the
     orthogonal projector onto the tangent space. `order`: a fill-reducing order of the KKT
     matrix (variables then rows), e.g. interval by interval (banded). Raises `Undecided` when a
