@@ -71,29 +71,59 @@ def ipopt_options(tol: float = 1e-10, max_iter: int = 500, print_level: int = 0,
 
 
 class CompiledNLP:
-    """An IPOPT solver built once for a structure; `solve` warm-starts from the last solution."""
+    """An IPOPT solver built once for a structure; `solve` warm-starts from the last solution.
+
+    The IPOPT solvers (and their derivative functions) are built on first use (`solver`,
+    `warm_solver`): a model whose answer comes another way (the sequential model's tube and
+    chain solves, `hybrid_casadi.statics`) never pays for them. `g_function` is always there.
+    """
 
     def __init__(self, x, p, f, g, lbg, ubg, options: dict, warm_max_iter: int | None = WARM_MAX_ITER):
         t0 = time.perf_counter()
         self.nx, self.ng = x.numel(), g.numel()
         self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
-        nlp = {"x": x, "p": p, "f": f, "g": g}
-        self.solver = ca.nlpsol("solver", "ipopt", nlp, options)
+        self._nlp = {"x": x, "p": p, "f": f, "g": g}
+        self._options = options
+        self._warm_max_iter = warm_max_iter
+        self._solver = self._warm_solver = None
+        self.g_function = ca.Function("g", [x, p], [g])
+        self.build_seconds = time.perf_counter() - t0
+
+    @property
+    def solver(self):
+        """The cold IPOPT solver (built on first use)."""
+        if self._solver is None:
+            self._build()
+        return self._solver
+
+    @property
+    def warm_solver(self):
+        """The warm-start IPOPT solver (built on first use; shares the cold one's derivatives)."""
+        if self._warm_solver is None:
+            self._build()
+        return self._warm_solver
+
+    def _build(self) -> None:
+        t0 = time.perf_counter()
+        options, nlp = dict(self._options), self._nlp
+        factory = options.pop("hess_lag_factory", None)  # a Hessian function built only now
+        if factory is not None:
+            options["hess_lag"] = factory()
+        self._solver = ca.nlpsol("solver", "ipopt", nlp, options)
         warm = dict(options)
         # the warm solver shares the derivative functions of the first (no second derivation)
-        warm.update({"grad_f": self.solver.get_function("nlp_grad_f"),
-                     "jac_g": self.solver.get_function("nlp_jac_g"),
-                     "hess_lag": self.solver.get_function("nlp_hess_l")})
+        warm.update({"grad_f": self._solver.get_function("nlp_grad_f"),
+                     "jac_g": self._solver.get_function("nlp_jac_g"),
+                     "hess_lag": self._solver.get_function("nlp_hess_l")})
         # forward statics: a warm start that needs more than WARM_MAX_ITER iterations has failed
         # and the callers fall back to a cold start (None keeps the cold solver's limit)
-        if warm_max_iter is not None:
-            warm["ipopt.max_iter"] = min(int(options.get("ipopt.max_iter", 500)), warm_max_iter)
+        if self._warm_max_iter is not None:
+            warm["ipopt.max_iter"] = min(int(options.get("ipopt.max_iter", 500)), self._warm_max_iter)
         warm.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                      "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-7,
                      "ipopt.warm_start_slack_bound_push": 1e-9})
-        self.warm_solver = ca.nlpsol("solver_warm", "ipopt", nlp, warm)
-        self.g_function = ca.Function("g", [x, p], [g])
-        self.build_seconds = time.perf_counter() - t0
+        self._warm_solver = ca.nlpsol("solver_warm", "ipopt", nlp, warm)
+        self.build_seconds += time.perf_counter() - t0
 
     def solve(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None) -> SolveReport:
         args = {"x0": x0, "p": p, "lbg": self.lbg, "ubg": self.ubg}

@@ -71,7 +71,8 @@ class ForwardModel:
         self.x_sym, self.p_sym, self.f_sym, self.g_sym = x, p, f, g
         options = ipopt_options(tol, max_iter)
         if st.model == "sequential":
-            options["hess_lag"] = _sequential_hessian(x, p, f, g, slice(self.n_tube_rows, n_eq - eq.numel()))
+            kkt_rows = slice(self.n_tube_rows, n_eq - eq.numel())
+            options["hess_lag_factory"] = lambda: _sequential_hessian(x, p, f, g, kkt_rows)
         self.nlp = CompiledNLP(x, p, f, g, lbg, ubg, options)
         n = st.tube.intervals
         tube = mech.tube
@@ -105,9 +106,10 @@ class ForwardModel:
             values.update(chain_parameters(problem))
         return self.par.pack(values)
 
-    def presolve_chain(self, x0, p, tube_lam_g):
-        """Minimise the chain energy on the tube of `x0` held fixed (a small NLP over the chain
-        variables only). Returns the start and constraint multipliers for the full NLP."""
+    def chain_solve(self, x0, p, lam_chain0=None, lam_x0=None) -> SolveReport:
+        """Minimise the chain energy on the tube of `x0` held fixed: a small NLP over the chain
+        variables only (its constraints: the chain rows of the one NLP). Warm from the chain
+        multipliers `lam_chain0` when given. Returns the small NLP's report."""
         if self._chain_nlp is None:
             mech = self.mech
             z_names = [n for n in ("dipoles", "ext_P", "xi") if n in self.var.blocks]
@@ -125,7 +127,14 @@ class ForwardModel:
                                           rows, lbg, ubg,
                                           ipopt_options(self.key[1], self.key[2], extra=_CHAIN_IPOPT))
         x0 = np.asarray(x0, float)
-        rep = self._chain_nlp.solve(x0[self._z_idx], np.concatenate([p, x0[self._fixed_idx]]))
+        return self._chain_nlp.solve(x0[self._z_idx], np.concatenate([p, x0[self._fixed_idx]]),
+                                     lam_g0=lam_chain0, lam_x0=lam_x0)
+
+    def presolve_chain(self, x0, p, tube_lam_g):
+        """Minimise the chain energy on the tube of `x0` held fixed (`chain_solve`). Returns the
+        start and constraint multipliers for the full NLP."""
+        x0 = np.asarray(x0, float)
+        rep = self.chain_solve(x0, p)
         self.presolve_iterations = rep.iterations
         lam = np.zeros(self.nlp.ng)
         lam[: self.n_tube_rows] = tube_lam_g
@@ -137,6 +146,32 @@ class ForwardModel:
         lam[self.eq_rows] = rep.lam_g[:n_eq]
         lam[self.ineq_rows] = rep.lam_g[n_eq:]
         return x, lam
+
+    def sequential_report(self, x0, p, tube_rep: SolveReport, chain_rep: SolveReport) -> SolveReport:
+        """The sequential NLP's solution from the tube-alone solution and the chain's minimum on
+        that tube (`chain_solve`); exact for this model, whose tube rows (kinematics and the
+        tube's own stationarity) fix the tube and its multipliers at the tube-alone solution,
+        so that only the chain's minimum on the fixed tube is left (nlp.py, paper eq. 7). The
+        multipliers of the tube rows are not computed (zero); the chain rows' are the small NLP's."""
+        x = np.asarray(x0, float).copy()
+        x[self._z_idx] = chain_rep.x
+        x[self.var.slice("tube_lam")] = tube_rep.lam_g
+        lam = np.zeros(self.nlp.ng)
+        n_eq = self.eq_rows.stop - self.eq_rows.start
+        lam[self.eq_rows] = chain_rep.lam_g[:n_eq]
+        lam[self.ineq_rows] = chain_rep.lam_g[n_eq:]
+        lam_x = np.zeros(self.nlp.nx)
+        g = np.asarray(self.nlp.g_function(x, p)).ravel()
+        viol = np.maximum(self.nlp.lbg - g, 0) + np.maximum(g - self.nlp.ubg, 0)
+        ok = tube_rep.success and chain_rep.success
+        rep = SolveReport(x=x, lam_g=lam, lam_x=lam_x, f=chain_rep.f, success=ok,
+                          status=chain_rep.status if tube_rep.success else tube_rep.status,
+                          iterations=tube_rep.iterations + chain_rep.iterations,
+                          seconds=tube_rep.seconds + chain_rep.seconds,
+                          max_violation=float(viol.max()) if viol.size else 0.0)
+        rep.presolve_iterations = chain_rep.iterations
+        rep.chain_lam_g, rep.chain_lam_x = chain_rep.lam_g, chain_rep.lam_x
+        return rep
 
     def folded(self, x, p) -> bool:
         """Is a non-adjacent ball-ball contact active (the chain folded onto itself)?"""
@@ -438,6 +473,8 @@ def _solve_on_grid(problem: Problem, model: str, starts: int | None, warm: bool,
     fm = get_model(structure, opts.tolerance, opts.max_iterations)
     tube_fm = get_model(HybridStructure(structure.tube, "tube"), opts.tolerance, opts.max_iterations)
     load_qref = None
+    if model_eff == "sequential" and not any(structure.tube.load_moments):
+        return _solve_sequential(problem, fm, tube_fm, nodes_s, starts, warm, seed)
     if (warm and model_eff != "tube" and not any(structure.tube.load_moments)
             and fm.last is not None and fm.last.success):
         # warm start of the whole problem from its last solution: no tube pre-solve needed
@@ -499,6 +536,59 @@ def _solve_on_grid(problem: Problem, model: str, starts: int | None, warm: bool,
             moved, rep = np.max(np.abs(new.x - rep.x)), new
             if moved < 1e-13:
                 break
+        fm.judge(rep, p)
+        if best is None or _better(rep, best):
+            best = rep
+    fm.last = best
+    return fm, best, p, nodes_s
+
+
+def _solve_sequential(problem: Problem, fm: ForwardModel, tube_fm: ForwardModel, nodes_s, starts, warm: bool,
+                      seed: int) -> tuple[ForwardModel, SolveReport, np.ndarray, np.ndarray]:
+    """The sequential model without its one NLP: the tube alone, then the chain's minimum on
+    that tube (`ForwardModel.sequential_report`, exact for this model). A start whose chain
+    solve fails or folds the chain is solved as before (`_solve_on_grid`'s one NLP, from the
+    pre-solved and from the plain start)."""
+    p_tube = tube_fm.parameters(problem, nodes_s)
+    tube_rep = None
+    if warm and tube_fm.last is not None and tube_fm.last.success:
+        tube_rep = tube_fm.nlp.solve(tube_fm.last.x, p_tube, lam_g0=tube_fm.last.lam_g,
+                                     lam_x0=tube_fm.last.lam_x)
+    if tube_rep is None or not tube_rep.success:
+        x0 = tube_fm.var.pack(constant_strain_guess(problem, nodes_s))
+        tube_rep = tube_fm.nlp.solve(x0, p_tube)
+    tube_fm.last = tube_rep
+    p = fm.parameters(problem, nodes_s)
+    tube_values = tube_fm.var.unpack(tube_rep.x)
+    x_tube = fm.var.pack(tube_values)
+    last = fm.last if (warm and fm.last is not None and fm.last.success
+                       and getattr(fm.last, "chain_lam_g", None) is not None) else None
+    best = None
+    for k in range(max(1, starts or problem.solver.starts)):
+        rng = None if k == 0 else np.random.default_rng(seed + k)
+        values = dict(tube_values)
+        values.update(chain_guess(problem, fm, x_tube, p, rng))
+        values["tube_lam"] = tube_rep.lam_g
+        x0 = fm.var.pack(values)
+        chain_rep = None
+        if k == 0 and last is not None:  # warm: the last chain state and multipliers
+            xw = x0.copy()
+            xw[fm._z_idx] = last.x[fm._z_idx]
+            chain_rep = fm.chain_solve(xw, p, lam_chain0=last.chain_lam_g, lam_x0=last.chain_lam_x)
+            if chain_rep.success:
+                x0 = xw
+        if chain_rep is None or not chain_rep.success:
+            chain_rep = fm.chain_solve(x0, p)
+        rep = fm.sequential_report(x0, p, tube_rep, chain_rep)
+        if not rep.success or fm.folded(rep.x, p):
+            # as the one NLP did: also solve it from the plain start, keep the better minimum
+            x1, lam_g0 = (rep.x, rep.lam_g) if rep.success else (x0, None)
+            full = fm.nlp.solve(x1, p, lam_g0=lam_g0)
+            plain = fm.nlp.solve(x0, p)
+            for cand in (full, plain):
+                if cand.success and (not rep.success or cand.f < rep.f - 1e-12):
+                    cand.presolve_iterations = chain_rep.iterations
+                    rep = cand
         fm.judge(rep, p)
         if best is None or _better(rep, best):
             best = rep

@@ -1,0 +1,71 @@
+"""Fast paths of the forward statics agree with the one NLP they replace.
+
+The sequential model is solved as the tube alone plus the chain's minimum on that tube
+(`statics.ForwardModel.sequential_report`); the one sequential NLP (tube kinematics, the
+tube's stationarity rows, the chain) is solved here from the same start, as the package did
+before, and the two equilibria must agree to the solver's tolerance, on cases of the paper's
+24 experiments (problems/experiments_24.toml) and on perturbed neighbours, cold and warm.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_casadi.batch import load_batch
+from hybrid_casadi.nlp import HybridStructure
+from hybrid_casadi.problem import build_problem
+from hybrid_casadi.statics import chain_guess, get_model, solve_forward
+
+ROOT = Path(__file__).resolve().parents[1]
+CASES = load_batch(ROOT / "problems" / "experiments_24.toml").cases
+
+
+def one_nlp(problem, fm, p):
+    """The sequential model's one NLP from the pre-solved closed-form start (the old path)."""
+    tube_fm = get_model(HybridStructure(fm.structure.tube, "tube"), *fm.key[1:])
+    tv = tube_fm.var.unpack(tube_fm.last.x)
+    values = dict(tv)
+    values.update(chain_guess(problem, fm, fm.var.pack(tv), p))
+    values["tube_lam"] = tube_fm.last.lam_g
+    x0, lam = fm.presolve_chain(fm.var.pack(values), p, tube_fm.last.lam_g)
+    return fm.nlp.solve(x0, p, lam_g0=lam)
+
+
+@pytest.mark.parametrize("index", [0, 5, 9, 14, 20, 23])
+def test_sequential_split_equals_one_nlp(index):
+    problem = build_problem(CASES[index].doc)
+    fm, rep, p, _ = solve_forward(problem, "sequential", refine=False)
+    ref = one_nlp(problem, fm, p)
+    assert rep.success and ref.success
+    a, b = fm.evaluate(rep.x, p), fm.evaluate(ref.x, p)
+    err = max(np.abs(a["balls"] - b["balls"]).max(), np.abs(a["node_p"] - b["node_p"]).max())
+    print(f"\ncase {index}: split vs one NLP {err:.1e} m; energies {rep.f:.12f} {ref.f:.12f}")
+    assert err < 1e-8  # m: both solved to tolerance 1e-10 (scaled); measured <= 2.5e-9
+    assert rep.f == pytest.approx(ref.f, rel=1e-9, abs=1e-12)
+    assert rep.max_violation < 1e-8
+    fm.judge(ref, p)
+    assert rep.stable is ref.stable is True
+
+
+def test_sequential_warm_neighbours_equal_cold():
+    """Perturbed neighbours of one case, warm in order, against cold solves of each."""
+    doc = CASES[9].doc
+    base = build_problem(doc)
+    tau = base.tube.tendons[0].tension
+    warm_tips, cold_tips = [], []
+    solve_forward(base, "sequential", refine=False)
+    for k, d in enumerate((0.01, -0.02, 0.05, 0.1)):
+        doc_k = {**doc, "tube": {**doc["tube"], "tendons": [dict(doc["tube"]["tendons"][0], tension=tau + d)]}}
+        pk = build_problem(doc_k)
+        fm, rep, p, _ = solve_forward(pk, "sequential", warm=True, refine=False)
+        assert rep.success and rep.stable
+        if k:
+            assert rep.presolve_iterations < 25  # the chain started warm
+        warm_tips.append(fm.evaluate(rep.x, p)["balls"][:, -1])
+        fm.last = None
+        fm2, rep2, p2, _ = solve_forward(pk, "sequential", refine=False)
+        cold_tips.append(fm2.evaluate(rep2.x, p2)["balls"][:, -1])
+    assert np.abs(np.array(warm_tips) - np.array(cold_tips)).max() < 1e-8
