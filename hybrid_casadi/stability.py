@@ -436,13 +436,17 @@ def sparse_min_eig(H, J, stable: bool, order: np.ndarray | None = None, tol: flo
     zeros = np.zeros(m)
     try:
         if m:
-            K = sp.bmat([[H, J.T], [J, None]], format="csr")
-            if order is None:
-                kkt = spla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A")
-                perm = None
-            else:
-                perm = np.asarray(order)
-                kkt = spla.splu(K[perm][:, perm].tocsc(), permc_spec="NATURAL")
+            Hc, Jc = H.tocoo(), J.tocoo()
+            rows = np.concatenate([Hc.row, n + Jc.row, Jc.col])
+            cols = np.concatenate([Hc.col, Jc.col, n + Jc.row])
+            vals = np.concatenate([Hc.data, Jc.data, Jc.data])
+            perm = None if order is None else np.asarray(order)
+            if perm is not None:  # K[perm][:, perm] without fancy indexing: renumber the entries
+                where = np.empty(n + m, dtype=int)
+                where[perm] = np.arange(n + m)
+                rows, cols = where[rows], where[cols]
+            K = sp.csc_matrix((vals, (rows, cols)), shape=(n + m, n + m))
+            kkt = spla.splu(K, permc_spec="MMD_AT_PLUS_A" if perm is None else "NATURAL")
             jjt = spla.splu((J @ J.T).tocsc(), permc_spec="MMD_AT_PLUS_A")
         else:
             kkt, perm = spla.splu(H.tocsc(), permc_spec="MMD_AT_PLUS_A"), None

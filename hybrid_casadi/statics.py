@@ -34,6 +34,10 @@ MAX_REFINED_NODES = 320
 # the chain pre-solve converges most reliably with a monotone barrier from mu = 1e-3
 # (measured over the paper's cases: 22-38 iterations, against up to 419 adaptive)
 _CHAIN_IPOPT = {"ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-3}
+# the chain's small NLP is the sequential model's answer (`ForwardModel.sequential_report`):
+# its energy is normalised by the tube's EI / L, so a weak chain (gravity only: m g d ~ 4e-6 J
+# against 0.03 J) needs a tighter tolerance for its angles (1e-12: ~1e-8 rad) than the one NLP
+CHAIN_TOL = 1e-12
 
 
 class ForwardModel:
@@ -125,7 +129,7 @@ class ForwardModel:
             ubg = np.concatenate([np.zeros(n_eq), np.full(rows.numel() - n_eq, np.inf)])
             self._chain_nlp = CompiledNLP(z, ca.vertcat(self.p_sym, y), mech.energy_chain / mech.tube.energy_ref,
                                           rows, lbg, ubg,
-                                          ipopt_options(self.key[1], self.key[2], extra=_CHAIN_IPOPT))
+                                          ipopt_options(min(self.key[1], CHAIN_TOL), self.key[2], extra=_CHAIN_IPOPT))
         x0 = np.asarray(x0, float)
         return self._chain_nlp.solve(x0[self._z_idx], np.concatenate([p, x0[self._fixed_idx]]),
                                      lam_g0=lam_chain0, lam_x0=lam_x0)

@@ -127,6 +127,8 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--processes", action="store_true", help="also the subprocess rows (slow)")
     ap.add_argument("--json", help="write the rows here")
+    ap.add_argument("--nodes", type=int, nargs="*", default=[80, 320],
+                    help="interval counts of the stability scaling rows")
     args = ap.parse_args(argv)
     r = args.repeats
     rows: dict[str, float] = {}
@@ -138,7 +140,7 @@ def main(argv=None) -> None:
         d, b = stability_alone(model, extra, r)
         rows[f"stability_decision_{model}_s"] = d
         rows[f"stability_with_eigenvalue_{model}_s"] = b
-    for nodes in (80, 320):
+    for nodes in args.nodes:
         d, b = stability_alone("tube", [*TUBE, f"solver.nodes={nodes}"], max(3, r // 3) if nodes < 320 else 2)
         rows[f"stability_decision_tube_{nodes}_s"] = d
         rows[f"stability_with_eigenvalue_tube_{nodes}_s"] = b
