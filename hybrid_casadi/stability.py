@@ -426,8 +426,8 @@ def sparse_min_eig(H, J, stable: bool, order: np.ndarray | None = None, tol: flo
     definite (shift-invert Lanczos at 0, fast when lambda_min is the smallest in magnitude);
     the largest |eigenvalue| (Lanczos stopped at a relative change of 1e-4: the result to
     about 1e-2 relative, a diagnostic) and, when the equilibrium is not `stable`
-    (decided by the caller), the smallest are those of P H P, P = I - J^T (J J^T)^{-1} J the
-    orthogonal projector onto the tangent space. `order`: a fill-reducing order of the KKT
+    (decided by the caller), the smallest are those of P H P, P the orthogonal projector onto the
+    tangent space (the x part of [[I, J^T], [J, 0]]^{-1} [v; 0]). `order`: a fill-reducing order of the KKT
     matrix (variables then rows), e.g. interval by interval (banded). Raises `Undecided` when a
     factorisation is singular (dependent rows).
     """
@@ -445,33 +445,41 @@ def sparse_min_eig(H, J, stable: bool, order: np.ndarray | None = None, tol: flo
                 where = np.empty(n + m, dtype=int)
                 where[perm] = np.arange(n + m)
                 rows, cols = where[rows], where[cols]
+            spec = "MMD_AT_PLUS_A" if perm is None else "NATURAL"
             K = sp.csc_matrix((vals, (rows, cols)), shape=(n + m, n + m))
-            kkt = spla.splu(K, permc_spec="MMD_AT_PLUS_A" if perm is None else "NATURAL")
-            jjt = spla.splu((J @ J.T).tocsc(), permc_spec="MMD_AT_PLUS_A")
+            kkt = spla.splu(K, permc_spec=spec)
+            # the projector's matrix [[I, J^T], [J, 0]]: the same pattern without H
+            nh = Hc.nnz
+            eye = np.arange(n) if perm is None else where[np.arange(n)]
+            Kp = sp.csc_matrix((np.concatenate([np.ones(n), vals[nh:]]),
+                                (np.concatenate([eye, rows[nh:]]), np.concatenate([eye, cols[nh:]]))),
+                               shape=(n + m, n + m))
+            proj_lu = spla.splu(Kp, permc_spec=spec)
         else:
             kkt, perm = spla.splu(H.tocsc(), permc_spec="MMD_AT_PLUS_A"), None
     except RuntimeError as exc:
         raise Undecided("singular KKT matrix") from exc
 
-    def proj(v):
-        return v - J.T @ jjt.solve(J @ v) if m else v
-
-    def inv(v):
-        if not m:
-            return kkt.solve(v)
+    def solve_kkt(lu, v):
         rhs = np.concatenate([v, zeros])
         if perm is None:
-            return kkt.solve(rhs)[:n]
+            return lu.solve(rhs)[:n]
         out = np.empty(n + m)
-        out[perm] = kkt.solve(rhs[perm])
+        out[perm] = lu.solve(rhs[perm])
         return out[:n]
+
+    def proj(v):
+        return solve_kkt(proj_lu, v) if m else v
+
+    def inv(v):
+        return solve_kkt(kkt, v) if m else kkt.solve(v)
 
     v0 = proj(np.linspace(1.0, 2.0, n))
     if not np.any(v0):
         return 1.0
 
-    def php(v):
-        return proj(H @ proj(v))
+    def php(v):  # the Lanczos vectors stay in the tangent space: one projection suffices
+        return proj(H @ v)
 
     ritz = _lanczos(php, v0, steps=min(n, 30), tol=1e-4)  # the scale: a few digits are enough
     lmax = float(np.abs(ritz).max())

@@ -575,9 +575,9 @@ def _solve_sequential(problem: Problem, fm: ForwardModel, tube_fm: ForwardModel,
         values["tube_lam"] = tube_rep.lam_g
         x0 = fm.var.pack(values)
         chain_rep = None
-        if k == 0 and last is not None:  # warm: the last chain state and multipliers
-            xw = x0.copy()
-            xw[fm._z_idx] = last.x[fm._z_idx]
+        if k == 0 and last is not None:  # warm: the last chain state and multipliers,
+            xw = x0.copy()  # carried rigidly with the tube's tip (its constraints stay satisfied)
+            xw[fm._z_idx] = _carried_chain(fm, last.x, x0, p)[fm._z_idx]
             chain_rep = fm.chain_solve(xw, p, lam_chain0=last.chain_lam_g, lam_x0=last.chain_lam_x)
             if chain_rep.success:
                 x0 = xw
@@ -598,6 +598,24 @@ def _solve_sequential(problem: Problem, fm: ForwardModel, tube_fm: ForwardModel,
             best = rep
     fm.last = best
     return fm, best, p, nodes_s
+
+
+def _carried_chain(fm: ForwardModel, x_old, x_new, p) -> np.ndarray:
+    """`x_old`'s chain variables moved rigidly with the tube's tip from `x_old` to `x_new`:
+    the extended balls (positions / L) about the tip, every dipole rotated by the tip's
+    rotation (the start of a warm chain solve, `_solve_sequential`)."""
+    out_old, out_new = fm.evaluate(x_old, p), fm.evaluate(x_new, p)
+    R_old, R_new = quat_to_rot_np(out_old["node_q"][:, -1]), quat_to_rot_np(out_new["node_q"][:, -1])
+    tip_old, tip_new = out_old["node_p"][:, -1], out_new["node_p"][:, -1]
+    dR = R_new @ R_old.T
+    L = float(np.asarray(p)[fm.par.slice("tube_length")][0])
+    x = np.asarray(x_old, float).copy()
+    dip = x[fm.var.slice("dipoles")].reshape(-1, 3)
+    x[fm.var.slice("dipoles")] = (dip @ dR.T).ravel()
+    if "ext_P" in fm.var.blocks and fm.var.blocks["ext_P"][1]:
+        ext = x[fm.var.slice("ext_P")].reshape(-1, 3) * L
+        x[fm.var.slice("ext_P")] = ((tip_new + (ext - tip_old) @ dR.T) / L).ravel()
+    return x
 
 
 def _contact_label(label: tuple) -> list:
