@@ -2,10 +2,23 @@
 
 An equilibrium x* of min U s.t. c(x) = 0 is a strict local minimum when the Hessian
 of the Lagrangian is positive definite on the tangent space {dx : J dx = 0} of the
-equality and active inequality constraints (Nocedal & Wright 2006, Thm 12.6).
-The tangent basis is built by eliminating the dependent variables of a square block
-first (the tube's collocated states given its strains, a sparse LU), then taking the
-null space of the remaining few constraint rows (dense SVD).
+equality and active inequality constraints (Nocedal & Wright 2006, Thm 12.6), i.e. when
+the KKT matrix [[H, J^T], [J, 0]] has exactly as many positive eigenvalues as variables.
+
+Three implementations:
+
+* `StructuredTest` (the package's test, O(intervals)): the tube's collocation rows make
+  its states a chain of interval maps of its strains, so the reduced Hessian in the
+  strain coordinates is factorised by a backward Riccati recursion over the intervals
+  (`riccati`: one 12 x 12 Cholesky per interval, Sylvester's law of inertia), and the few
+  chain variables, chain rows and Hessian terms that couple intervals form a small dense
+  border whose inertia completes the count (Haynsworth). Margin: the reduced Hessian must
+  exceed ``SHIFT`` times its scale in the strain/chain coordinates.
+* `sparse_min_eig`: the reported diagnostic (the smallest eigenvalue relative to the
+  largest, Euclidean metric) by Lanczos on sparse LU factorisations.
+* `reduced_hessian_min_eig`: the dense reference (an explicit tangent basis, a generalised
+  symmetric eigenproblem), kept for the cases the structured test cannot decide and for
+  small problems (the sequential model's chain block).
 """
 
 from __future__ import annotations
