@@ -429,7 +429,8 @@ class StructuredTest:
         return n_pos == dim + neg_g
 
 
-def sparse_min_eig(H, J, stable: bool, order: np.ndarray | None = None, tol: float = 1e-8) -> float:
+def sparse_min_eig(H, J, stable: bool, order: np.ndarray | None = None, tol: float = 1e-6,
+                   starts: dict | None = None) -> float:
     """Smallest eigenvalue of H on {dx : J dx = 0} relative to the largest |eigenvalue|, the
     quantity of `reduced_hessian_min_eig` (the Euclidean metric: the eigenvalues of Q^T H Q,
     Q an orthonormal basis), by Lanczos on sparse factorisations instead of a dense basis.
@@ -441,8 +442,10 @@ def sparse_min_eig(H, J, stable: bool, order: np.ndarray | None = None, tol: flo
     about 1e-2 relative, a diagnostic) and, when the equilibrium is not `stable`
     (decided by the caller), the smallest are those of P H P, P the orthogonal projector onto the
     tangent space (the x part of [[I, J^T], [J, 0]]^{-1} [v; 0]). `order`: a fill-reducing order of the KKT
-    matrix (variables then rows), e.g. interval by interval (banded). Raises `Undecided` when a
-    factorisation is singular (dependent rows).
+    matrix (variables then rows), e.g. interval by interval (banded). `starts`: a dict kept by
+    the caller between calls on one structure; the Lanczos runs start from (and leave there)
+    the last extreme Ritz vectors, a few steps when the equilibrium moved little (warm
+    re-solves along a path). Raises `Undecided` when a factorisation is singular (dependent rows).
     """
     H, J = sp.csr_matrix(H), sp.csr_matrix(J)
     n, m = H.shape[0], J.shape[0]
@@ -490,24 +493,38 @@ def sparse_min_eig(H, J, stable: bool, order: np.ndarray | None = None, tol: flo
     v0 = proj(np.linspace(1.0, 2.0, n))
     if not np.any(v0):
         return 1.0
+    starts = {} if starts is None else starts
+
+    def start(key: str) -> np.ndarray:
+        v = starts.get(key)
+        if v is None or v.size != n:
+            return v0
+        v = proj(v)
+        return v if np.linalg.norm(v) > 1e-3 * np.linalg.norm(starts[key]) else v0
 
     def php(v):  # the Lanczos vectors stay in the tangent space: one projection suffices
         return proj(H @ v)
 
-    ritz = _lanczos(php, v0, steps=min(n, 30), tol=1e-4)  # the scale: a few digits are enough
+    big = {}
+    ritz = _lanczos(php, start("php"), steps=min(n, 30), tol=1e-4, vectors=big)  # the scale
+    starts["php"] = big["max"] if abs(ritz.max()) >= abs(ritz.min()) else None
     lmax = float(np.abs(ritz).max())
     if lmax == 0.0:
         return 0.0
     if not stable:  # the most negative eigenvalue of P H P (an extreme one: no inversion)
         return float(_lanczos(php, v0, steps=min(n, 200), tol=1e-10, which="min").min()) / lmax
-    top = float(_lanczos(inv, v0, steps=min(n, 60), tol=tol).max())
+    small = {}
+    top = float(_lanczos(inv, start("inv"), steps=min(n, 60), tol=tol, vectors=small).max())
+    starts["inv"] = small["max"]
     return (1.0 / top) / lmax if top > 0 else 0.0
 
 
-def _lanczos(op, v0: np.ndarray, steps: int, tol: float, which: str = "max") -> np.ndarray:
+def _lanczos(op, v0: np.ndarray, steps: int, tol: float, which: str = "max",
+             vectors: dict | None = None) -> np.ndarray:
     """Ritz values of a symmetric operator after Lanczos with full reorthogonalisation, stopped
     when the extreme Ritz value (`which`: "max" or "min") changes by less than `tol` relative
-    (Golub & Van Loan 2013, section 10.1)."""
+    (Golub & Van Loan 2013, section 10.1). With `vectors`, the extreme Ritz vector is stored
+    there under `which`."""
     V = np.zeros((steps + 1, v0.size))
     V[0] = v0 / np.linalg.norm(v0)
     alpha, beta = [], []
@@ -527,4 +544,8 @@ def _lanczos(op, v0: np.ndarray, steps: int, tol: float, which: str = "max") -> 
         last = ext
         beta.append(b)
         V[k + 1] = w / b
+    if vectors is not None:
+        m = len(alpha)
+        _, Y = sla.eigh_tridiagonal(np.array(alpha), np.array(beta[: m - 1])) if m > 1 else (None, np.ones((1, 1)))
+        vectors[which] = V[:m].T @ Y[:, -1 if which == "max" else 0]
     return ritz
