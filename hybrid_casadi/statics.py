@@ -278,7 +278,6 @@ class _StabilityFunctions:
         # the KKT matrix interval by interval (banded), then the chain's variables and rows
         per = [np.concatenate([lay.stage[j], lay.node[j], v.size + lay.rows[j]]) for j in range(lay.n)]
         self.kkt_order_head = np.concatenate([*per, lay.others])
-        self._lanczos_starts: dict = {}  # the last Ritz vectors (`sparse_min_eig`)
         # fast evaluation: CasADi writes the nonzeros straight into numpy buffers
         hs, js = self.hess_l.sparsity_out(0), self.jac_g.sparsity_out(1)
         self._h_pattern = tuple(np.asarray(a) for a in hs.get_ccs())
@@ -363,7 +362,9 @@ class _StabilityFunctions:
             h, j = matrices()
             try:
                 with single_thread():
-                    return sparse_min_eig(h, j, stable, order, starts=self._lanczos_starts)
+                    # no `starts` from earlier solves: the reported value must not depend on
+                    # the history (a forward call equals the CLI's; a batch's order)
+                    return sparse_min_eig(h, j, stable, order)
             except Undecided:
                 return reduced_hessian_min_eig(h, j, self.tube_states, np.arange(fm.n_tube_rows))
 
