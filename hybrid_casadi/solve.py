@@ -93,37 +93,36 @@ class CompiledNLP:
     def solver(self):
         """The cold IPOPT solver (built on first use)."""
         if self._solver is None:
-            self._build()
+            t0 = time.perf_counter()
+            options = dict(self._options)
+            factory = options.pop("hess_lag_factory", None)  # a Hessian function built only now
+            if factory is not None:
+                options["hess_lag"] = factory()
+            self._solver = ca.nlpsol("solver", "ipopt", self._nlp, options)
+            self.build_seconds += time.perf_counter() - t0
         return self._solver
 
     @property
     def warm_solver(self):
         """The warm-start IPOPT solver (built on first use; shares the cold one's derivatives)."""
         if self._warm_solver is None:
-            self._build()
+            cold = self.solver
+            t0 = time.perf_counter()
+            warm = dict(self._options)
+            warm.pop("hess_lag_factory", None)
+            # the warm solver shares the derivative functions of the first (no second derivation)
+            warm.update({"grad_f": cold.get_function("nlp_grad_f"), "jac_g": cold.get_function("nlp_jac_g"),
+                         "hess_lag": cold.get_function("nlp_hess_l")})
+            # forward statics: a warm start that needs more than WARM_MAX_ITER iterations has
+            # failed and the callers fall back to a cold start (None keeps the cold solver's limit)
+            if self._warm_max_iter is not None:
+                warm["ipopt.max_iter"] = min(int(self._options.get("ipopt.max_iter", 500)), self._warm_max_iter)
+            warm.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+                         "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-7,
+                         "ipopt.warm_start_slack_bound_push": 1e-9})
+            self._warm_solver = ca.nlpsol("solver_warm", "ipopt", self._nlp, warm)
+            self.build_seconds += time.perf_counter() - t0
         return self._warm_solver
-
-    def _build(self) -> None:
-        t0 = time.perf_counter()
-        options, nlp = dict(self._options), self._nlp
-        factory = options.pop("hess_lag_factory", None)  # a Hessian function built only now
-        if factory is not None:
-            options["hess_lag"] = factory()
-        self._solver = ca.nlpsol("solver", "ipopt", nlp, options)
-        warm = dict(options)
-        # the warm solver shares the derivative functions of the first (no second derivation)
-        warm.update({"grad_f": self._solver.get_function("nlp_grad_f"),
-                     "jac_g": self._solver.get_function("nlp_jac_g"),
-                     "hess_lag": self._solver.get_function("nlp_hess_l")})
-        # forward statics: a warm start that needs more than WARM_MAX_ITER iterations has failed
-        # and the callers fall back to a cold start (None keeps the cold solver's limit)
-        if self._warm_max_iter is not None:
-            warm["ipopt.max_iter"] = min(int(options.get("ipopt.max_iter", 500)), self._warm_max_iter)
-        warm.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
-                     "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-7,
-                     "ipopt.warm_start_slack_bound_push": 1e-9})
-        self._warm_solver = ca.nlpsol("solver_warm", "ipopt", nlp, warm)
-        self.build_seconds += time.perf_counter() - t0
 
     def solve(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None) -> SolveReport:
         args = {"x0": x0, "p": p, "lbg": self.lbg, "ubg": self.ubg}

@@ -133,7 +133,7 @@ def row_shooting(pkg):
 def subprocess_wall(cmd: list[str], pythonpath: str) -> float:
     env = dict(os.environ, PYTHONPATH=pythonpath)
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=False, capture_output=True, cwd=ROOT, env=env)
+    subprocess.run(cmd, check=False, capture_output=True, cwd=pythonpath, env=env)  # -m: the cwd comes first
     return time.perf_counter() - t0
 
 
