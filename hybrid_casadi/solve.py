@@ -35,6 +35,23 @@ class SolveReport:
     seconds: float
     max_violation: float
 
+    stable: bool | None = None
+    """Strict local minimum (`hybrid_casadi.statics.ForwardModel.judge`); None: not judged."""
+
+    @property
+    def min_eig(self) -> float:
+        """Smallest eigenvalue of the reduced Hessian relative to the largest (a diagnostic;
+        computed on first access when the judge left it pending)."""
+        value = self.__dict__.get("_min_eig", float("nan"))
+        if callable(value):
+            value = self.__dict__["_min_eig"] = float(value())
+        return value
+
+    @min_eig.setter
+    def min_eig(self, value) -> None:
+        """A number, or a callable computing it when first read."""
+        self.__dict__["_min_eig"] = value
+
     def as_dict(self) -> dict:
         return {"status": self.status, "iterations": int(self.iterations),
                 "seconds": float(self.seconds), "max_violation": float(self.max_violation)}
@@ -74,44 +91,69 @@ def ipopt_print_level(level: int) -> Iterator[None]:
 
 
 class CompiledNLP:
-    """An IPOPT solver built once for a structure; `solve` warm-starts from the last solution."""
+    """An IPOPT solver built once for a structure; `solve` warm-starts from the last solution.
+
+    The IPOPT solvers (and their derivative functions) are built on first use (`solver`,
+    `warm_solver`): a model whose answer comes another way (the sequential model's tube and
+    chain solves, `hybrid_casadi.statics`) never pays for them. `g_function` is always there.
+    """
 
     def __init__(self, x, p, f, g, lbg, ubg, options: dict, warm_max_iter: int | None = WARM_MAX_ITER):
         t0 = time.perf_counter()
         self.nx, self.ng = x.numel(), g.numel()
         self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
-        nlp = {"x": x, "p": p, "f": f, "g": g}
-        self.solver = ca.nlpsol("solver", "ipopt", nlp, options)
-        warm = dict(options)
-        # the warm solver shares the derivative functions of the first (no second derivation)
-        warm.update({"grad_f": self.solver.get_function("nlp_grad_f"),
-                     "jac_g": self.solver.get_function("nlp_jac_g"),
-                     "hess_lag": self.solver.get_function("nlp_hess_l")})
-        # forward statics: a warm start that needs more than WARM_MAX_ITER iterations has failed
-        # and the callers fall back to a cold start (None keeps the cold solver's limit)
-        warm.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
-                     "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-7,
-                     "ipopt.warm_start_slack_bound_push": 1e-9})
-        self._warm_options = dict(warm)  # for the uncapped warm solver (lazy)
-        self._uncapped = None
-        if warm_max_iter is not None:
-            warm["ipopt.max_iter"] = min(int(options.get("ipopt.max_iter", 500)), warm_max_iter)
-        else:
-            self._uncapped = "warm"
-        self.warm_solver = ca.nlpsol("solver_warm", "ipopt", nlp, warm)
-        self._nlp, self._options = nlp, {False: options, True: warm}
-        self._verbose: dict = {}
+        self._nlp = {"x": x, "p": p, "f": f, "g": g}
+        self._options = options
+        self._warm_max_iter = warm_max_iter
+        self._built: dict = {}  # (kind, print level) -> IPOPT solver; kind cold / warm / warm_full
         self.g_function = ca.Function("g", [x, p], [g])
         self.build_seconds = time.perf_counter() - t0
 
-    def _uncapped_warm_solver(self):
-        """The warm-start solver with the cold solver's iteration limit (built on first use;
-        it shares the derivative functions)."""
-        if self._uncapped == "warm":
-            return self.warm_solver
-        if self._uncapped is None:
-            self._uncapped = ca.nlpsol("solver_warm_full", "ipopt", self._nlp, self._warm_options)
-        return self._uncapped
+    def _kind_options(self, kind: str) -> dict:
+        """IPOPT options of the cold solver, the warm one (stops after `WARM_MAX_ITER`) or the
+        uncapped warm one; the warm ones share the cold solver's derivative functions."""
+        options = dict(self._options)
+        factory = options.pop("hess_lag_factory", None)  # a Hessian function built only when needed
+        if kind == "cold":
+            if factory is not None:
+                options["hess_lag"] = factory()
+            return options
+        cold = self.solver
+        options.update({"grad_f": cold.get_function("nlp_grad_f"), "jac_g": cold.get_function("nlp_jac_g"),
+                        "hess_lag": cold.get_function("nlp_hess_l"),
+                        "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+                        "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-7,
+                        "ipopt.warm_start_slack_bound_push": 1e-9})
+        # forward statics: a warm start that needs more than WARM_MAX_ITER iterations has failed
+        # and the callers fall back to a cold start (None keeps the cold solver's limit)
+        if kind == "warm" and self._warm_max_iter is not None:
+            options["ipopt.max_iter"] = min(int(self._options.get("ipopt.max_iter", 500)), self._warm_max_iter)
+        return options
+
+    def _get(self, kind: str, level: int | None = None):
+        """The solver of a kind at an IPOPT print level (None: the options' own), built once."""
+        if kind == "warm_full" and self._warm_max_iter is None:
+            kind = "warm"  # the warm solver already keeps the full limit
+        key = (kind, level)
+        if key not in self._built:
+            t0 = time.perf_counter()
+            options = self._kind_options(kind)
+            if level is not None:
+                options["ipopt.print_level"] = level
+            name = "solver" if kind == "cold" else f"solver_{kind}"
+            self._built[key] = ca.nlpsol(name if level is None else f"{name}_{level}", "ipopt", self._nlp, options)
+            self.build_seconds += time.perf_counter() - t0
+        return self._built[key]
+
+    @property
+    def solver(self):
+        """The cold IPOPT solver (built on first use)."""
+        return self._get("cold")
+
+    @property
+    def warm_solver(self):
+        """The warm-start IPOPT solver (built on first use; stops after `WARM_MAX_ITER`)."""
+        return self._get("warm")
 
     def solve(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None, capped: bool = True) -> SolveReport:
         """Solve from ``x0``; with multipliers ``lam_g0`` (and ``lam_x0``) a warm start, which
@@ -120,14 +162,14 @@ class CompiledNLP:
         args = {"x0": x0, "p": p, "lbg": self.lbg, "ubg": self.ubg}
         if lbx is not None:
             args["lbx"], args["ubx"] = lbx, ubx
-        solver = self.solver
+        kind = "cold"
         if lam_g0 is not None:
             args["lam_g0"] = lam_g0
             args["lam_x0"] = lam_x0 if lam_x0 is not None else np.zeros(self.nx)
-            solver = self.warm_solver if capped else self._uncapped_warm_solver()
+            kind = "warm" if capped else "warm_full"
         level = _PRINT_LEVEL[-1]
-        if level != int(self._options[False].get("ipopt.print_level", 0)):
-            solver = self._at_level(level, solver is not self.solver)
+        own = int(self._options.get("ipopt.print_level", 0))
+        solver = self._get(kind, None if level == own else level)
         t0 = time.perf_counter()
         if level > 0:
             with contextlib.redirect_stdout(sys.stderr):
@@ -154,16 +196,3 @@ class CompiledNLP:
             seconds=seconds,
             max_violation=float(viol.max()) if viol.size else 0.0,
         )
-
-    def _at_level(self, level: int, warm: bool):
-        """The cold or warm solver with another IPOPT print level (built once, sharing the
-        derivative functions of the first)."""
-        key = (level, warm)
-        if key not in self._verbose:
-            opts = dict(self._options[warm])
-            opts.update({"grad_f": self.solver.get_function("nlp_grad_f"),
-                         "jac_g": self.solver.get_function("nlp_jac_g"),
-                         "hess_lag": self.solver.get_function("nlp_hess_l"),
-                         "ipopt.print_level": level})
-            self._verbose[key] = ca.nlpsol(f"solver_{level}", "ipopt", self._nlp, opts)
-        return self._verbose[key]

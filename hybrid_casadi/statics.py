@@ -18,7 +18,15 @@ from .packing import Pack
 from .params import Problem
 from .rotations import quat_to_rot_np
 from .solve import CompiledNLP, SolveReport, ipopt_options, ipopt_print_level
-from .stability import reduced_hessian_min_eig, to_scipy
+from .stability import (
+    StageLayout,
+    StructuredTest,
+    Undecided,
+    reduced_hessian_min_eig,
+    single_thread,
+    sparse_min_eig,
+    to_scipy,
+)
 from .tube import constant_strain_guess, tube_parameters
 
 _CACHE: dict = {}
@@ -27,6 +35,10 @@ MAX_REFINED_NODES = 320
 # the chain pre-solve converges most reliably with a monotone barrier from mu = 1e-3
 # (measured over the paper's cases: 22-38 iterations, against up to 419 adaptive)
 _CHAIN_IPOPT = {"ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-3}
+# the chain's small NLP is the sequential model's answer (`ForwardModel.sequential_report`):
+# its energy is normalised by the tube's EI / L, so a weak chain (gravity only: m g d ~ 4e-6 J
+# against 0.03 J) needs a tighter tolerance for its angles (1e-12: ~1e-8 rad) than the one NLP
+CHAIN_TOL = 1e-12
 
 
 class ForwardModel:
@@ -64,7 +76,8 @@ class ForwardModel:
         self.x_sym, self.p_sym, self.f_sym, self.g_sym = x, p, f, g
         options = ipopt_options(tol, max_iter)
         if st.model == "sequential":
-            options["hess_lag"] = _sequential_hessian(x, p, f, g, slice(self.n_tube_rows, n_eq - eq.numel()))
+            kkt_rows = slice(self.n_tube_rows, n_eq - eq.numel())
+            options["hess_lag_factory"] = lambda: _sequential_hessian(x, p, f, g, kkt_rows)
         self.nlp = CompiledNLP(x, p, f, g, lbg, ubg, options)
         n = st.tube.intervals
         tube = mech.tube
@@ -100,9 +113,10 @@ class ForwardModel:
             values.update(chain_parameters(problem))
         return self.par.pack(values)
 
-    def presolve_chain(self, x0, p, tube_lam_g):
-        """Minimise the chain energy on the tube of `x0` held fixed (a small NLP over the chain
-        variables only). Returns the start and constraint multipliers for the full NLP."""
+    def chain_solve(self, x0, p, lam_chain0=None, lam_x0=None) -> SolveReport:
+        """Minimise the chain energy on the tube of `x0` held fixed: a small NLP over the chain
+        variables only (its constraints: the chain rows of the one NLP). Warm from the chain
+        multipliers `lam_chain0` when given. Returns the small NLP's report."""
         if self._chain_nlp is None:
             mech = self.mech
             z_names = [n for n in ("dipoles", "ext_P", "xi") if n in self.var.blocks]
@@ -118,9 +132,16 @@ class ForwardModel:
             ubg = np.concatenate([np.zeros(n_eq), np.full(rows.numel() - n_eq, np.inf)])
             self._chain_nlp = CompiledNLP(z, ca.vertcat(self.p_sym, y), mech.energy_chain / mech.tube.energy_ref,
                                           rows, lbg, ubg,
-                                          ipopt_options(self.key[1], self.key[2], extra=_CHAIN_IPOPT))
+                                          ipopt_options(min(self.key[1], CHAIN_TOL), self.key[2], extra=_CHAIN_IPOPT))
         x0 = np.asarray(x0, float)
-        rep = self._chain_nlp.solve(x0[self._z_idx], np.concatenate([p, x0[self._fixed_idx]]))
+        return self._chain_nlp.solve(x0[self._z_idx], np.concatenate([p, x0[self._fixed_idx]]),
+                                     lam_g0=lam_chain0, lam_x0=lam_x0)
+
+    def presolve_chain(self, x0, p, tube_lam_g):
+        """Minimise the chain energy on the tube of `x0` held fixed (`chain_solve`). Returns the
+        start and constraint multipliers for the full NLP."""
+        x0 = np.asarray(x0, float)
+        rep = self.chain_solve(x0, p)
         self.presolve_iterations = rep.iterations
         lam = np.zeros(self.nlp.ng)
         lam[: self.n_tube_rows] = tube_lam_g
@@ -132,6 +153,32 @@ class ForwardModel:
         lam[self.eq_rows] = rep.lam_g[:n_eq]
         lam[self.ineq_rows] = rep.lam_g[n_eq:]
         return x, lam
+
+    def sequential_report(self, x0, p, tube_rep: SolveReport, chain_rep: SolveReport) -> SolveReport:
+        """The sequential NLP's solution from the tube-alone solution and the chain's minimum on
+        that tube (`chain_solve`); exact for this model, whose tube rows (kinematics and the
+        tube's own stationarity) fix the tube and its multipliers at the tube-alone solution,
+        so that only the chain's minimum on the fixed tube is left (nlp.py, paper eq. 7). The
+        multipliers of the tube rows are not computed (zero); the chain rows' are the small NLP's."""
+        x = np.asarray(x0, float).copy()
+        x[self._z_idx] = chain_rep.x
+        x[self.var.slice("tube_lam")] = tube_rep.lam_g
+        lam = np.zeros(self.nlp.ng)
+        n_eq = self.eq_rows.stop - self.eq_rows.start
+        lam[self.eq_rows] = chain_rep.lam_g[:n_eq]
+        lam[self.ineq_rows] = chain_rep.lam_g[n_eq:]
+        lam_x = np.zeros(self.nlp.nx)
+        g = np.asarray(self.nlp.g_function(x, p)).ravel()
+        viol = np.maximum(self.nlp.lbg - g, 0) + np.maximum(g - self.nlp.ubg, 0)
+        ok = tube_rep.success and chain_rep.success
+        rep = SolveReport(x=x, lam_g=lam, lam_x=lam_x, f=chain_rep.f, success=ok,
+                          status=chain_rep.status if tube_rep.success else tube_rep.status,
+                          iterations=tube_rep.iterations + chain_rep.iterations,
+                          seconds=tube_rep.seconds + chain_rep.seconds,
+                          max_violation=float(viol.max()) if viol.size else 0.0)
+        rep.presolve_iterations = chain_rep.iterations
+        rep.chain_lam_g, rep.chain_lam_x = chain_rep.lam_g, chain_rep.lam_x
+        return rep
 
     def folded(self, x, p) -> bool:
         """Is a non-adjacent ball-ball contact active (the chain folded onto itself)?"""
@@ -146,9 +193,10 @@ class ForwardModel:
 
     # ------------------------------------------------------------------ stability
     def judge(self, rep: SolveReport, p) -> SolveReport:
-        """Attach `stable` and `min_eig` to a report (False / nan when IPOPT failed)."""
+        """Attach `stable` and `min_eig` to a report (False / nan when IPOPT failed); the
+        eigenvalue, a diagnostic, is computed when first read (`SolveReport.min_eig`)."""
         if rep.success:
-            rep.stable, rep.min_eig = self.stability(rep.x, p, rep.lam_g)
+            rep.stable, rep.min_eig = self._stability_functions().decide(rep.x, p, rep.lam_g)
         else:
             rep.stable, rep.min_eig = False, float("nan")
         return rep
@@ -160,9 +208,12 @@ class ForwardModel:
         the equality and active inequality constraints. Sequential: the tube's energy on
         its kinematics and the chain's energy on the chain constraints (tube held).
         """
+        return self._stability_functions()(x, p, lam_g)
+
+    def _stability_functions(self) -> _StabilityFunctions:
         if self._stability is None:
             self._stability = _StabilityFunctions(self)
-        return self._stability(x, p, lam_g)
+        return self._stability
 
 
 def _sequential_hessian(x, p, f, g, kkt_rows: slice) -> ca.Function:
@@ -186,6 +237,16 @@ def _sequential_hessian(x, p, f, g, kkt_rows: slice) -> ca.Function:
 
 
 class _StabilityFunctions:
+    """The second-order test of one `ForwardModel` (`hybrid_casadi.stability`).
+
+    Tube and coupled models: the structured test (`stability.StructuredTest`: a Riccati
+    recursion over the intervals and a small dense border for the chain), the dense
+    reference `stability.reduced_hessian_min_eig` when it cannot decide. The reported
+    eigenvalue (`sparse_min_eig`) is left to be computed when first read. Sequential: the
+    tube-alone model's test on its own solution, and the chain's small reduced Hessian (the
+    tube held), densely.
+    """
+
     def __init__(self, fm: ForwardModel):
         mech, st = fm.mech, fm.structure
         x, p = fm.x_sym, fm.p_sym
@@ -204,31 +265,113 @@ class _StabilityFunctions:
             lam_c = ca.vertcat(lam[fm.eq_rows], lam[fm.ineq_rows])
             lc = fm.f_sym + ca.dot(lam_c, rows)
             self.h_chain = ca.Function("h_chain", [x, p, lam], [ca.hessian(lc, z)[0], ca.jacobian(rows, z)])
-        else:  # reuse the solver's own derivative functions (no second build)
-            self.hess_l = fm.nlp.solver.get_function("nlp_hess_l")
-            self.jac_g = fm.nlp.solver.get_function("nlp_jac_g")
+            return
+        # reuse the solver's own derivative functions (no second build)
+        self.hess_l = fm.nlp.solver.get_function("nlp_hess_l")
+        self.jac_g = fm.nlp.solver.get_function("nlp_jac_g")
+        hr, hc = self.hess_l.sparsity_out(0).get_triplet()
+        jr, jc = self.jac_g.sparsity_out(1).get_triplet()
+        v = fm.var
+        self.layout = lay = StageLayout(st.tube.intervals, v.blocks["tube_X"][0], v.blocks["tube_Y"][0],
+                                        v.blocks["tube_W"][0], v.size)
+        try:
+            self.test = StructuredTest(lay, hr, hc, jr, jc, fm.n_tube_rows)
+        except Undecided:
+            self.test = None
+        # the KKT matrix interval by interval (banded), then the chain's variables and rows
+        per = [np.concatenate([lay.stage[j], lay.node[j], v.size + lay.rows[j]]) for j in range(lay.n)]
+        self.kkt_order_head = np.concatenate([*per, lay.others])
+        # fast evaluation: CasADi writes the nonzeros straight into numpy buffers
+        hs, js = self.hess_l.sparsity_out(0), self.jac_g.sparsity_out(1)
+        self._h_pattern = tuple(np.asarray(a) for a in hs.get_ccs())
+        self._j_pattern = tuple(np.asarray(a) for a in js.get_ccs())
+        self._h_nz, self._j_nz = np.zeros(hs.nnz()), np.zeros(js.nnz())
+        self._g_out = np.zeros(fm.g_sym.numel())
+        self._x_in, self._p_in = np.zeros(fm.var.size), np.zeros(fm.par.size)
+        self._lam_in, self._one = np.zeros(fm.g_sym.numel()), np.ones(1)
+        self._h_buf, self._h_eval = self.hess_l.buffer()
+        for i, arr in enumerate((self._x_in, self._p_in, self._one, self._lam_in)):
+            self._h_buf.set_arg(i, memoryview(arr))
+        self._h_buf.set_res(0, memoryview(self._h_nz))
+        self._j_buf, self._j_eval = self.jac_g.buffer()
+        self._j_buf.set_arg(0, memoryview(self._x_in))
+        self._j_buf.set_arg(1, memoryview(self._p_in))
+        self._j_buf.set_res(0, memoryview(self._g_out))
+        self._j_buf.set_res(1, memoryview(self._j_nz))
 
-    def __call__(self, x, p, lam_g):
+    def _derivatives(self, x, p, lam_g) -> tuple[np.ndarray, np.ndarray]:
+        """Nonzeros (CasADi's column-major order) of the Lagrangian Hessian (upper triangle)
+        and of the constraint Jacobian at (x, p, lam_g), copies."""
+        self._x_in[:] = x
+        self._p_in[:] = p
+        self._lam_in[:] = lam_g
+        self._h_eval()
+        self._j_eval()
+        return self._h_nz.copy(), self._j_nz.copy()
+
+    def __call__(self, x, p, lam_g) -> tuple[bool, float]:
+        stable, eig = self.decide(x, p, lam_g)
+        return stable, float(eig() if callable(eig) else eig)
+
+    def _active_rows(self, x, p, lam_g) -> np.ndarray:
         fm = self.fm
         g = np.asarray(fm.nlp.g_function(x, p)).ravel()
         ineq = np.arange(fm.g_sym.numel())[fm.ineq_rows]
-        active_ineq = ineq[(g[ineq] < 1e-7) & (lam_g[ineq] < -1e-10)] if ineq.size else ineq
+        return ineq[(g[ineq] < 1e-7) & (lam_g[ineq] < -1e-10)] if ineq.size else ineq
+
+    def decide(self, x, p, lam_g):
+        """(stable, eigenvalue or a callable computing it)."""
+        fm = self.fm
+        x, lam_g = np.asarray(x, float), np.asarray(lam_g, float)
         if fm.structure.model == "sequential":
+            active_ineq = self._active_rows(x, p, lam_g)
             lam_tube = x[fm.var.slice("tube_lam")]
-            _, e_tube = self.tube_model.stability(x[: self.ny], p[: self.np_tube], lam_tube)
+            tube_stable, e_tube = self.tube_model._stability_functions().decide(
+                x[: self.ny], p[: self.np_tube], lam_tube)
             h, j = (to_scipy(a) for a in self.h_chain(x, p, lam_g))
             n_eq = fm.eq_rows.stop - fm.eq_rows.start
             keep = np.concatenate([np.arange(n_eq), n_eq + (active_ineq - fm.ineq_rows.start)])
             e_chain = reduced_hessian_min_eig(h.toarray(), j[keep], [], [])
-            e = min(e_tube, e_chain)
-        else:
-            h = to_scipy(self.hess_l(x, p, 1.0, lam_g))  # upper triangle
-            h = h + sp.triu(h, 1).T
-            j = to_scipy(self.jac_g(x, p)[1])
-            n_eq = fm.ineq_rows.start
-            keep = np.concatenate([np.arange(n_eq), active_ineq]).astype(int)
-            e = reduced_hessian_min_eig(h, j.tocsr()[keep], self.tube_states, np.arange(fm.n_tube_rows))
-        return bool(e > 1e-9), float(e)
+            if not callable(e_tube):
+                e = min(e_tube, e_chain)
+                return bool(e > 1e-9), e
+            return bool(tube_stable and e_chain > 1e-9), lambda: min(e_tube(), e_chain)
+        ineq_rows = self._active_rows(x, p, lam_g) if fm.ineq_rows.stop > fm.ineq_rows.start else np.zeros(0, int)
+        rows = np.concatenate([np.arange(fm.n_tube_rows, fm.ineq_rows.start), ineq_rows]).astype(int)
+        h_nz, j_nz = self._derivatives(x, p, lam_g)
+        stable = None
+        if self.test is not None:
+            try:
+                with single_thread():
+                    stable = self.test(h_nz, j_nz, rows)
+            except Undecided:
+                pass
+
+        def matrices():
+            h = sp.csc_matrix((h_nz, self._h_pattern[1], self._h_pattern[0]), shape=(fm.var.size,) * 2)
+            h = h + sp.triu(h, 1).T  # upper triangle to full
+            keep = np.concatenate([np.arange(fm.n_tube_rows), rows]).astype(int)
+            j = sp.csc_matrix((j_nz, self._j_pattern[1], self._j_pattern[0]),
+                              shape=(fm.g_sym.numel(), fm.var.size)).tocsr()[keep]
+            return h.tocsr(), j
+
+        if stable is None:  # the dense reference decides
+            h, j = matrices()
+            e = reduced_hessian_min_eig(h, j, self.tube_states, np.arange(fm.n_tube_rows))
+            return bool(e > 1e-9), e
+        order = np.concatenate([self.kkt_order_head, fm.var.size + fm.n_tube_rows + np.arange(rows.size)])
+
+        def eigenvalue() -> float:
+            h, j = matrices()
+            try:
+                with single_thread():
+                    # no `starts` from earlier solves: the reported value must not depend on
+                    # the history (a forward call equals the CLI's; a batch's order)
+                    return sparse_min_eig(h, j, stable, order)
+            except Undecided:
+                return reduced_hessian_min_eig(h, j, self.tube_states, np.arange(fm.n_tube_rows))
+
+        return stable, eigenvalue
 
 
 def get_model(structure: HybridStructure, tol: float, max_iter: int) -> ForwardModel:
@@ -339,6 +482,8 @@ def _solve_on_grid(problem: Problem, model: str, starts: int | None, warm: bool,
     fm = get_model(structure, opts.tolerance, opts.max_iterations)
     tube_fm = get_model(HybridStructure(structure.tube, "tube"), opts.tolerance, opts.max_iterations)
     load_qref = None
+    if model_eff == "sequential" and not any(structure.tube.load_moments):
+        return _solve_sequential(problem, fm, tube_fm, nodes_s, starts, warm, seed)
     if (warm and model_eff != "tube" and not any(structure.tube.load_moments)
             and fm.last is not None and fm.last.success):
         # warm start of the whole problem from its last solution: no tube pre-solve needed
@@ -405,6 +550,77 @@ def _solve_on_grid(problem: Problem, model: str, starts: int | None, warm: bool,
             best = rep
     fm.last = best
     return fm, best, p, nodes_s
+
+
+def _solve_sequential(problem: Problem, fm: ForwardModel, tube_fm: ForwardModel, nodes_s, starts, warm: bool,
+                      seed: int) -> tuple[ForwardModel, SolveReport, np.ndarray, np.ndarray]:
+    """The sequential model without its one NLP: the tube alone, then the chain's minimum on
+    that tube (`ForwardModel.sequential_report`, exact for this model). A start whose chain
+    solve fails or folds the chain is solved as before (`_solve_on_grid`'s one NLP, from the
+    pre-solved and from the plain start)."""
+    p_tube = tube_fm.parameters(problem, nodes_s)
+    tube_rep = None
+    if warm and tube_fm.last is not None and tube_fm.last.success:
+        tube_rep = tube_fm.nlp.solve(tube_fm.last.x, p_tube, lam_g0=tube_fm.last.lam_g,
+                                     lam_x0=tube_fm.last.lam_x)
+    if tube_rep is None or not tube_rep.success:
+        x0 = tube_fm.var.pack(constant_strain_guess(problem, nodes_s))
+        tube_rep = tube_fm.nlp.solve(x0, p_tube)
+    tube_fm.last = tube_rep
+    p = fm.parameters(problem, nodes_s)
+    tube_values = tube_fm.var.unpack(tube_rep.x)
+    x_tube = fm.var.pack(tube_values)
+    last = fm.last if (warm and fm.last is not None and fm.last.success
+                       and getattr(fm.last, "chain_lam_g", None) is not None) else None
+    best = None
+    for k in range(max(1, starts or problem.solver.starts)):
+        rng = None if k == 0 else np.random.default_rng(seed + k)
+        values = dict(tube_values)
+        values.update(chain_guess(problem, fm, x_tube, p, rng))
+        values["tube_lam"] = tube_rep.lam_g
+        x0 = fm.var.pack(values)
+        chain_rep = None
+        if k == 0 and last is not None:  # warm: the last chain state and multipliers,
+            xw = x0.copy()  # carried rigidly with the tube's tip (its constraints stay satisfied)
+            xw[fm._z_idx] = _carried_chain(fm, last.x, x0, p)[fm._z_idx]
+            chain_rep = fm.chain_solve(xw, p, lam_chain0=last.chain_lam_g, lam_x0=last.chain_lam_x)
+            if chain_rep.success:
+                x0 = xw
+        if chain_rep is None or not chain_rep.success:
+            chain_rep = fm.chain_solve(x0, p)
+        rep = fm.sequential_report(x0, p, tube_rep, chain_rep)
+        if not rep.success or fm.folded(rep.x, p):
+            # as the one NLP did: also solve it from the plain start, keep the better minimum
+            x1, lam_g0 = (rep.x, rep.lam_g) if rep.success else (x0, None)
+            full = fm.nlp.solve(x1, p, lam_g0=lam_g0)
+            plain = fm.nlp.solve(x0, p)
+            for cand in (full, plain):
+                if cand.success and (not rep.success or cand.f < rep.f - 1e-12):
+                    cand.presolve_iterations = chain_rep.iterations
+                    rep = cand
+        fm.judge(rep, p)
+        if best is None or _better(rep, best):
+            best = rep
+    fm.last = best
+    return fm, best, p, nodes_s
+
+
+def _carried_chain(fm: ForwardModel, x_old, x_new, p) -> np.ndarray:
+    """`x_old`'s chain variables moved rigidly with the tube's tip from `x_old` to `x_new`:
+    the extended balls (positions / L) about the tip, every dipole rotated by the tip's
+    rotation (the start of a warm chain solve, `_solve_sequential`)."""
+    out_old, out_new = fm.evaluate(x_old, p), fm.evaluate(x_new, p)
+    R_old, R_new = quat_to_rot_np(out_old["node_q"][:, -1]), quat_to_rot_np(out_new["node_q"][:, -1])
+    tip_old, tip_new = out_old["node_p"][:, -1], out_new["node_p"][:, -1]
+    dR = R_new @ R_old.T
+    L = float(np.asarray(p)[fm.par.slice("tube_length")][0])
+    x = np.asarray(x_old, float).copy()
+    dip = x[fm.var.slice("dipoles")].reshape(-1, 3)
+    x[fm.var.slice("dipoles")] = (dip @ dR.T).ravel()
+    if "ext_P" in fm.var.blocks and fm.var.blocks["ext_P"][1]:
+        ext = x[fm.var.slice("ext_P")].reshape(-1, 3) * L
+        x[fm.var.slice("ext_P")] = ((tip_new + (ext - tip_old) @ dR.T) / L).ravel()
+    return x
 
 
 def _contact_label(label: tuple) -> list:
