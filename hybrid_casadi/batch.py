@@ -72,7 +72,7 @@ from pathlib import Path
 
 from . import interrupts
 from .formatting import format_value, num
-from .jsonio import write_atomic, write_json
+from .jsonio import canonical, write_atomic, write_json
 from .problem import apply_override, build_problem, parse_override, read_toml
 from .validation import ProblemError
 
@@ -182,7 +182,7 @@ def _has_path(doc, path: str) -> bool:
 
 def _canonical(obj) -> str:
     # the identity of a case document (hash input only, never an output file)
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+    return canonical(obj)
 
 
 def load_batch(path, overrides=(), allow_large: bool = False) -> Batch:

@@ -56,6 +56,12 @@ def dumps(obj: Any, **kwargs: Any) -> str:
     return json.dumps(sanitize(obj), allow_nan=False, **kwargs)
 
 
+def canonical(obj: Any) -> str:
+    """The canonical JSON text of `obj` for hashing (sorted keys, no spaces; numpy values as
+    plain numbers, anything else not JSON by its ``str``): equal data, equal text."""
+    return json.dumps(sanitize(obj), sort_keys=True, separators=(",", ":"), default=str)
+
+
 def csv_cell(x: Any) -> str:
     """A number for a CSV cell: ``repr`` of a finite float, empty for None/NaN/inf."""
     if x is None:

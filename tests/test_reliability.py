@@ -273,14 +273,13 @@ def test_cli_emit_writes_strict_json():
 
 
 def test_no_bare_json_dumps_left_in_the_package():
-    """Every JSON output goes through jsonio (the one json.dumps left hashes a case)."""
+    """Every JSON text (outputs, and the canonical form that hashes a case) comes from jsonio."""
     hits = []
     for path in (ROOT / "hybrid_casadi").rglob("*.py"):
         for line in path.read_text().splitlines():
             if "json.dumps(" in line and path.name != "jsonio.py":
                 hits.append((path.name, line.strip()))
-    assert hits == [("batch.py", 'return json.dumps(obj, sort_keys=True, separators=(",", ":"), '
-                                 'default=str)')], hits
+    assert hits == [], hits
 
 
 def test_atomic_writer_mode_and_cleanup(tmp_path, monkeypatch):

@@ -21,7 +21,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-from ..jsonio import sanitize, write_json
+from ..jsonio import canonical, write_json
 from ..validation import ProblemError
 
 _KEY = re.compile(r"^[A-Za-z0-9_.+-]+$")
@@ -36,7 +36,7 @@ def fingerprint(obj: Any) -> str:
     >>> fingerprint({"b": 1, "a": [1.0, 2]}) == fingerprint({"a": [1.0, 2], "b": 1})
     True
     """
-    text = json.dumps(sanitize(obj), sort_keys=True, separators=(",", ":"))
+    text = canonical(obj)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
