@@ -109,7 +109,7 @@ def test_no_field_no_gravity_chain_continues_straight_tube(model):
     err = float(np.abs(P - expect).max())
     err_m = float(np.abs(M - [0.0, 0.0, 1.0]).max())
     print(f"\n(b) {model}: balls vs straight line {err:.1e} m, dipoles vs +z {err_m:.1e};"
-          f" wire T {res.get('wire_tension', 0.0):.2e} N")
+          f" wire T {res.get('wire_tension') or 0.0:.2e} N")
     assert err < 1e-9
     assert err_m < 1e-8
     assert res["stable"] is True
