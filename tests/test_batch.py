@@ -302,8 +302,11 @@ def test_resume_after_sigkill_mechanics(tmp_path):
         assert json.loads(p.read_bytes())["status"] == "solved"
     rows = read_csv(out / "cases.csv")  # the CSV lists the finished ones, the rest pending
     done = {int(p.stem.split("_")[1]) for p in finished}
-    assert {int(r["case"]) for r in rows if r["status"] == "solved"} == done
-    assert {r["status"] for r in rows if int(r["case"]) not in done} == {"pending"}
+    listed = {int(r["case"]) for r in rows if r["status"] == "solved"}
+    # the case file is written first, then the summary CSV: a kill between the two leaves the
+    # CSV one case behind (never ahead: it never claims a case whose file is missing)
+    assert listed <= done and len(done - listed) <= 1, (listed, done)
+    assert {r["status"] for r in rows if int(r["case"]) not in listed} == {"pending"}
     # rerun: resumes
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
