@@ -11,6 +11,7 @@ pi^2 EI / (4 L^2); (c) the reported eigenvalue (sparse Lanczos) against the dens
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -100,7 +101,8 @@ def euler_rod(load_factor: float, nodes: int = 10):
            "tube.tendons=[]", NO_GRAVITY, f"solver.nodes={nodes}"]
     EI = load_problem(PAPER, rod).tube.bending_stiffness
     P = load_factor * math.pi**2 * EI / 4.0  # cantilever: P_cr = pi^2 EI / (4 L^2), L = 1 m
-    return load_problem(PAPER, [*rod, f"loads=[{{s=1.0, force=[0,0,{-P!r}], moment=[0,0,0]}}]"])
+    prob = load_problem(PAPER, [*rod, f"loads=[{{s=1.0, force=[0,0,{-P!r}], moment=[0,0,0]}}]"])
+    return replace(prob, magnet=None)  # no magnet: the 1 m rod would pass through the paper's
 
 
 @pytest.mark.parametrize(("factor", "stable"), [(0.5, True), (0.95, True), (1.1, False), (3.0, False)])
