@@ -382,8 +382,9 @@ def test_signal_stops_batch_promptly_and_cleanly(tmp_path, sig, code):
 
 @pytest.mark.skipif(sys.platform != "linux", reason="signals and /proc: Linux")
 def test_signal_stops_forward_with_130():
-    proc = subprocess.Popen([sys.executable, "-m", "hybrid_casadi", "forward", PAPER,
-                             "--set", "solver.nodes=150", "--json"], cwd=ROOT,
+    # many random starts on a fine grid: tens of seconds of solves, whatever the machine
+    proc = subprocess.Popen([sys.executable, "-m", "hybrid_casadi", "forward", PAPER, "--starts", "100",
+                             "--set", "solver.nodes=100", "--json"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(4.0)  # building or solving
     proc.send_signal(signal.SIGINT)
