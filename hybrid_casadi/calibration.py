@@ -194,8 +194,10 @@ def calibrate_batch(batch_path, measured_path, fit, model: str = "sequential", o
     """`hybrid-casadi calibrate`: fit a batch's parameters to a measured CSV; writes
     ``calibration.json``, ``calibrated.toml`` and ``table.md`` into ``out_dir`` when given."""
     from .batch import error_rows, load_batch, load_measured, table_markdown, table_one
+    from .manifest import Manifest
     from .problem import build_problem
 
+    manifest = Manifest(files=[batch_path, measured_path])
     batch = load_batch(batch_path, list(overrides))
     meas = load_measured(measured_path, len(batch.cases))
     problems, measured = [], []
@@ -236,6 +238,7 @@ def calibrate_batch(batch_path, measured_path, fit, model: str = "sequential", o
                                                               f"({model} model), see calibration.json"))
         write_atomic(out / "table.md", "Before calibration\n\n" + tables["before"]
                      + "\nAfter calibration\n\n" + tables["after"])
+        manifest.write(out)
     return result
 
 

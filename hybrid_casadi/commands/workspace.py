@@ -55,6 +55,13 @@ def run(args) -> int:
     from .. import api
     from ..validation import ProblemError
 
+    if args.model not in (None, "closed-form") and args.plot and args.out:
+        from pathlib import Path
+
+        try:  # the run directory is made anyway: a --plot inside it is a writable place
+            Path(args.out).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ProblemError(f"--out: {args.out}: cannot create directory ({exc})") from None
     check_plot_path(args.plot)
     problem = api.load_problem(args.problem, args.overrides)
     if args.model in (None, "closed-form"):
