@@ -1,9 +1,16 @@
 """Inverse kinematics on the mechanics model, including magnet placement (paper III-B,
 design card "solve inverse kinematics including magnet placement").
 
-Unknowns: the tendon tensions (0 <= tau <= ik.max_tension), the base rotation phi, the
-external magnet's unit dipole direction and, with ``place_magnet``, its position (kept
-in the allowed region of the ``[ik]`` table). The mechanical equilibrium is written as
+Unknowns (the free inputs, `FREE_NAMES`; the default is the first three): the tendon
+tensions (0 <= tau <= ik.max_tension), the base rotation phi, the external magnet's unit
+dipole direction, its position (``magnet-position`` or ``place_magnet``, kept in the
+allowed region of the ``[ik]`` table and clear of the robot, see `keepout_body`), the
+insertion (the robot's base moved along world z, ik.insertion_min .. ik.insertion_max;
+the magnet stays where it is in the world) and the extension (the number of extended
+balls, an integer: one NLP structure per count, solved in the order `rank_extensions`
+gives, stopping at the first that meets the goal; otherwise the closest stable pose of
+all counts is reported). An input that is not free keeps its problem-file value (bounds
+lower = upper). The mechanical equilibrium is written as
 constraints of the same NLP, not as an inner minimisation:
 
 * coupled:    grad_x [U_tube + U_chain + lambda^T h(x)] = 0,  h(x) = 0
@@ -47,6 +54,65 @@ from .validation import ProblemError
 POSITION_TOL = 1e-4  # m
 DIRECTION_TOL = math.radians(0.5)
 _CACHE: dict = {}
+FREE_NAMES = ("tension", "rotation", "magnet-direction", "magnet-position", "insertion", "extension")
+"""The inputs inverse kinematics may solve for (``--free``, docs/interface.md)."""
+DEFAULT_FREE = ("tension", "rotation", "magnet-direction")
+KEEPOUT_POWER = 8
+"""Exponent P of the smooth keep-out body around the magnet (`keepout_body`)."""
+
+
+def parse_free(free=None, place_magnet: bool = False) -> frozenset[str]:
+    """The set of free inputs from ``--free NAMES`` (a comma-separated string or names).
+
+    ``None`` is the default set (tension, rotation, magnet-direction); ``place_magnet``
+    adds ``magnet-position``. An unknown name raises `ProblemError` (one line)."""
+    if free is None:
+        names = set(DEFAULT_FREE)
+    elif isinstance(free, str):
+        names = {n.strip() for n in free.split(",") if n.strip()}
+    else:
+        names = {str(n).strip() for n in free}
+    unknown = sorted(names - set(FREE_NAMES))
+    if unknown:
+        raise ProblemError(f"--free: unknown input(s) {', '.join(unknown)}; expected names from "
+                           f"{', '.join(FREE_NAMES)}")
+    if place_magnet:
+        names.add("magnet-position")
+    return frozenset(names)
+
+
+def keepout_body(point, magnet_position, axis, radius, half_length, delta):
+    """Smooth, conservative keep-out of the magnet's cylinder (CasADi or numpy).
+
+    g(p) = ((rho^2 / A^2)^(P/2) + (z^2 / B^2)^(P/2))^(1/P) - 1 >= 0, with z = (p - c) . a,
+    rho^2 = |p - c|^2 - z^2, A = 2^(1/P) (R + delta), B = 2^(1/P) (H + delta), P = 8.
+
+    The body g < 0 contains the box rho <= R + delta, |z| <= H + delta (its corner has
+    g = 0), which contains every point within delta of the cylinder (radius R, half length
+    H): so g(p) >= 0 implies a signed distance from p to the cylinder of at least delta.
+    It is smooth away from the magnet's centre and overestimates the cylinder by at most
+    the factor 2^(1/8) = 1.09 of R + delta and H + delta (docs/dexterity.md).
+    """
+    a = axis / _norm(axis)
+    rel = point - magnet_position
+    z = _dot(rel, a)
+    rho2 = _dot(rel, rel) - z * z
+    f = 2.0 ** (1.0 / KEEPOUT_POWER)
+    A, B = f * (radius + delta), f * (half_length + delta)
+    h = KEEPOUT_POWER // 2
+    return ((rho2 / A**2) ** h + (z * z / B**2) ** h) ** (1.0 / KEEPOUT_POWER) - 1.0
+
+
+def _symbolic(*xs) -> bool:
+    return any(isinstance(x, ca.SX | ca.MX) for x in xs)
+
+
+def _norm(v):
+    return ca.norm_2(v) if _symbolic(v) else float(np.linalg.norm(v))
+
+
+def _dot(a, b):
+    return ca.dot(a, b) if _symbolic(a, b) else float(np.dot(np.ravel(a), np.ravel(b)))
 
 
 @dataclass(frozen=True)
@@ -56,6 +122,8 @@ class IKStructure:
     regularization: str
     keepout_plane: bool
     keepout_sphere: bool
+    insertion: bool = False
+    clearance: bool = False  # the body-aware keep-out (with place_magnet)
 
 
 class IKModel:
@@ -75,6 +143,8 @@ class IKModel:
         else:
             mpos = par.add("magnet_position", 3)
         base_p = par.add("ik_base_position", 3)  # / L
+        if st.insertion:  # the base moved along world z, / L
+            base_p = base_p + ca.vertcat(0, 0, var.add("ik_insertion", 1))
         base = ca.vertcat(base_p, ca.cos(phi / 2), 0, 0, ca.sin(phi / 2))
         mech = Mechanics(hs, var, par, {"tension": tension, "base": base,
                                         "magnet_direction": mdir, "magnet_position": mpos})
@@ -121,6 +191,12 @@ class IKModel:
                 g_in.append(ca.dot(mpos - region[2:5], region[5:8]))
             if st.keepout_sphere:
                 g_in.append(ca.sumsqr(mpos - region[8:11]) / region[11] ** 2 - 1)
+            if st.clearance:  # every tube node and extended ball clear of the magnet's body
+                cl = par.add("ik_clearance", 4)  # R, H, delta_tube, delta_ball (m)
+                for j in range(hs.tube.intervals + 1):
+                    g_in.append(keepout_body(tube.node_position(j), mpos, mdir, cl[0], cl[1], cl[2]))
+                for q in P[hs.inside_balls:]:
+                    g_in.append(keepout_body(q, mpos, mdir, cl[0], cl[1], cl[3]))
         geq = ca.vertcat(*g_eq)
         gin = ca.vertcat(*g_in) if g_in else ca.SX(0, 1)
         g = ca.vertcat(geq, gin)
@@ -135,11 +211,22 @@ class IKModel:
         self.last = None
         self.build_seconds = time.perf_counter() - t0
 
-    def bounds(self, problem: Problem, goal):
+    def bounds(self, problem: Problem, goal, free: frozenset[str] = frozenset(DEFAULT_FREE)):
         nt = self.structure.hybrid.tube.tendons
+        L = problem.tube.length
         lo = {"ik_tension": np.zeros(nt), "ik_phi": [-4 * math.pi], "ik_magnet_direction": -np.ones(3)}
         hi = {"ik_tension": np.full(nt, problem.ik.max_tension), "ik_phi": [4 * math.pi],
               "ik_magnet_direction": np.ones(3)}
+        if "tension" not in free:  # an input that is not free keeps its value
+            lo["ik_tension"] = hi["ik_tension"] = [t.tension for t in problem.tube.tendons]
+        if "rotation" not in free:
+            lo["ik_phi"] = hi["ik_phi"] = [problem.tube.base_rotation]
+        if "magnet-direction" not in free:
+            d = np.asarray(problem.magnet.direction, float)
+            lo["ik_magnet_direction"] = hi["ik_magnet_direction"] = d / np.linalg.norm(d)
+        if self.structure.insertion:
+            lo["ik_insertion"] = [problem.ik.insertion_min / L]
+            hi["ik_insertion"] = [problem.ik.insertion_max / L]
         if self.structure.place_magnet:  # a box around the allowed shell
             L, dmax = problem.tube.length, problem.ik.magnet_max_distance
             lo["ik_magnet_position"] = (np.asarray(goal) - dmax) / L
@@ -161,14 +248,22 @@ class IKModel:
         values["ik_region"] = [ik.magnet_min_distance, ik.magnet_max_distance,
                                *ik.keepout_point, *(normal / np.linalg.norm(normal)),
                                *centre, max(ik.keepout_sphere_radius, 1e-9)]
+        # the tube between nodes: every centreline point is within half the longest interval
+        # (arc length, the stretch is ~1e-5) of a node, so the node spheres are inflated by it
+        h = 0.5 * float(np.max(np.diff(nodes_s))) * (1 + 1e-3)
+        values["ik_clearance"] = [0.5 * problem.magnet.diameter, 0.5 * problem.magnet.length,
+                                  ik.magnet_clearance + 0.5 * problem.tube.outer_diameter + h,
+                                  ik.magnet_clearance + 0.5 * problem.chain.ball_diameter]
         return self.par.pack(values)
 
 
-def ik_structure(problem: Problem, model: str, place_magnet: bool) -> tuple[IKStructure, np.ndarray]:
+def ik_structure(problem: Problem, model: str, place_magnet: bool,
+                 insertion: bool = False) -> tuple[IKStructure, np.ndarray]:
     hs, nodes_s = structure_for(problem, model)
     ik = problem.ik
     return IKStructure(hs, place_magnet, ik.regularization, ik.keepout_normal is not None,
-                       ik.keepout_sphere_center is not None and ik.keepout_sphere_radius > 0), nodes_s
+                       ik.keepout_sphere_center is not None and ik.keepout_sphere_radius > 0,
+                       insertion, place_magnet), nodes_s
 
 
 def get_ik_model(st: IKStructure, problem: Problem) -> IKModel:
@@ -179,10 +274,16 @@ def get_ik_model(st: IKStructure, problem: Problem) -> IKModel:
 
 
 # ---------------------------------------------------------------------- helpers
-def with_inputs(problem: Problem, tensions, phi, magnet_direction, magnet_position=None) -> Problem:
-    """A copy of the problem with the IK inputs applied."""
+def with_inputs(problem: Problem, tensions, phi, magnet_direction, magnet_position=None,
+                insertion: float = 0.0, extended_balls: int | None = None) -> Problem:
+    """A copy of the problem with the IK inputs applied (``insertion``, m, moves the base
+    along world z; ``extended_balls`` sets the chain's extension)."""
     p = problem.with_tensions(tensions)
-    p = replace(p, tube=replace(p.tube, base_rotation=float(phi)))
+    base = np.asarray(p.tube.base_position, float) + np.array([0.0, 0.0, float(insertion)])
+    p = replace(p, tube=replace(p.tube, base_rotation=float(phi),
+                                base_position=tuple(float(c) for c in base)))
+    if extended_balls is not None:
+        p = replace(p, chain=replace(p.chain, extended_balls=int(extended_balls)))
     d = np.asarray(magnet_direction, float)
     d = d / np.linalg.norm(d)
     mag = replace(p.magnet, direction=tuple(float(v) for v in d))
@@ -217,14 +318,102 @@ def closed_form_guess(problem: Problem, goal, goal_dir, prefer: str = "tension")
     return {"tensions": tensions[:nt], "phi": phi, "field_direction": np.asarray(goal_dir, float)}
 
 
+# ---------------------------------------------------------------------- starts
+def extension_counts(problem: Problem, free: frozenset[str]) -> list[int]:
+    """The extended-ball counts the IK may use: the problem's, or with ``extension`` free
+    ik.extended_balls_min .. ik.extended_balls_max (at most chain.total_balls)."""
+    if "extension" not in free:
+        return [problem.chain.extended_balls]
+    hi = min(problem.ik.extended_balls_max, problem.chain.total_balls)
+    counts = list(range(max(1, problem.ik.extended_balls_min), hi + 1))
+    if not counts:
+        raise ProblemError(f"{problem.source}: ik.extended_balls_min: no count between "
+                           f"{problem.ik.extended_balls_min} and min(ik.extended_balls_max, "
+                           f"chain.total_balls) = {hi}")
+    return counts
+
+
+def rank_extensions(problem: Problem, goal, goal_dir, free: frozenset[str]) -> list[dict]:
+    """Candidate (extension, insertion) pairs, best first (paper III-B, insertion added).
+
+    For n extended balls the straight chain puts the tube tip at q = p_g - n d v. The
+    constant-curvature tube reaches it when |q_xy - b_xy| = l (1 - cos k) / k for some
+    k <= k_max, and then needs the insertion z_q - b_z - l sin k / k (free within the
+    ik.insertion bounds, else 0). Each candidate gives the closed-form inputs (tension
+    for k on tendon 0, phi = atan2(q_y, q_x) - theta_t, insertion), its `residual` (m, how far
+    the tube tip misses q) and its `fold` (rad, the angle between the tube's tip tangent
+    and v that the magnet must bend the chain through). Sorted by residual (in 1 mm steps),
+    then fold."""
+    from scipy.optimize import brentq
+
+    from .closedform.workspace import k_max
+
+    rb = cf._robot(problem)
+    L = rb.length
+    kmax = k_max(L, rb.offset, rb.ei, rb.max_tension)
+    goal, v = np.asarray(goal, float), np.asarray(goal_dir, float)
+    v = v / np.linalg.norm(v)
+
+    def lateral(k):
+        return L * (1 - math.cos(k)) / k if k > 1e-12 else 0.5 * L * k
+
+    ins_free = "insertion" in free
+    out = []
+    for n in extension_counts(problem, free):
+        q = goal - n * rb.d * v - rb.base
+        r = math.hypot(q[0], q[1])
+        if r >= lateral(kmax):
+            k, res_r = kmax, r - lateral(kmax)
+        else:
+            k, res_r = (brentq(lambda kk, r=r: lateral(kk) - r, 1e-12, kmax) if r > 0 else 0.0), 0.0
+        axial = L * math.sin(k) / k if k > 1e-12 else L
+        need = q[2] - axial
+        ins = float(np.clip(need, problem.ik.insertion_min, problem.ik.insertion_max)) if ins_free else 0.0
+        res = math.hypot(res_r, need - ins)
+        psi = math.atan2(q[1], q[0]) if r > 0 else problem.tube.base_rotation + rb.theta_t
+        t = np.array([math.sin(k) * math.cos(psi), math.sin(k) * math.sin(psi), math.cos(k)])
+        fold = math.acos(float(np.clip(t @ v, -1.0, 1.0)))
+        nt = len(problem.tube.tendons)
+        tension = min(float(k * rb.ei / (rb.offset * L)), problem.ik.max_tension)
+        out.append({"extended_balls": n, "insertion": ins, "residual": res, "fold": fold,
+                    "tensions": [tension] + [0.0] * (nt - 1), "phi": psi - rb.theta_t,
+                    "tube_tip": (rb.base + np.array([r * math.cos(psi), r * math.sin(psi), axial + ins])
+                                 if r > 0 else rb.base + np.array([0, 0, L + ins])).tolist()})
+    out.sort(key=lambda c: (round(c["residual"] * 1e3), c["fold"]))
+    return out
+
+
+def magnet_starts(problem: Problem, goal, goal_dir, tube_tip) -> list[dict]:
+    """Magnet poses to start from: on the chain's axis ahead of the goal (field along m,
+    the strongest) and beside the goal away from the tube (field along -m), at 1.2 times
+    ik.magnet_min_distance, with the dipole making the field at the goal point along v."""
+    goal, v = np.asarray(goal, float), np.asarray(goal_dir, float)
+    sign = -1.0 if problem.chain.polarity == "proximal" else 1.0
+    dist = 1.2 * max(problem.ik.magnet_min_distance, 0.5 * math.hypot(problem.magnet.diameter,
+                                                                       problem.magnet.length) + 0.01)
+    dist = min(dist, 0.5 * (problem.ik.magnet_min_distance + problem.ik.magnet_max_distance))
+    away = goal - np.asarray(tube_tip, float)
+    away -= (away @ v) * v
+    if np.linalg.norm(away) < 1e-9:
+        away = np.cross(v, [0.0, 1.0, 0.0]) if abs(v[1]) < 0.9 else np.cross(v, [1.0, 0.0, 0.0])
+    away /= np.linalg.norm(away)
+    return [{"magnet_position": (goal + dist * v).tolist(), "magnet_direction": (sign * v).tolist()},
+            {"magnet_position": (goal + dist * away).tolist(), "magnet_direction": (-sign * v).tolist()}]
+
+
 # ---------------------------------------------------------------------- solve
 def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
-             place_magnet: bool = False, warm: bool = False, start: int = 0, initial: dict | None = None):
+             place_magnet: bool = False, warm: bool = False, start: int = 0, initial: dict | None = None,
+             *, free=None, hint: dict | None = None, from_rep=None):
     """Solve the IK NLP; returns (ik model, report, inputs dict, parameters, nodes, solution).
 
     `warm` starts from the last solution of the same structure; otherwise, or when that
     fails, the cold start `start` (see `START_VARIANTS`) is used, or `initial` (named
-    variable blocks, e.g. another IK model's solution) when given."""
+    variable blocks, e.g. another IK model's solution) when given, or `hint` (inputs:
+    tensions, phi, insertion, magnet_position, magnet_direction) through a forward solve.
+    `from_rep` (a `SolveReport` of the same structure, e.g. a neighbouring direction's)
+    is a warm start that goes through the soft-then-stiff continuation. ``free`` is the
+    set of free inputs (`parse_free`; ``place_magnet`` adds magnet-position)."""
     if not problem.has_chain or problem.magnet is None:
         raise ProblemError(f"{problem.source}: chain: inverse kinematics on the mechanics model "
                            "needs a ball chain and a magnet")
@@ -233,29 +422,36 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
     if problem.chain.extended_balls < 1:
         raise ProblemError(f"{problem.source}: chain.extended_balls: inverse kinematics needs at "
                            "least one extended ball")
+    free = parse_free(free, place_magnet)
+    place_magnet = "magnet-position" in free
     goal = np.asarray(goal, float)
     goal_dir = np.asarray(goal_dir, float)
     goal_dir = goal_dir / np.linalg.norm(goal_dir)
-    st, nodes_s = ik_structure(problem, model, place_magnet)
+    st, nodes_s = ik_structure(problem, model, place_magnet, "insertion" in free)
     ikm = get_ik_model(st, problem)
     p = ikm.parameters(problem, nodes_s, goal, goal_dir)
-    lbx, ubx = ikm.bounds(problem, goal)
+    lbx, ubx = ikm.bounds(problem, goal, free)
     rep = None
-    if warm and ikm.last is not None:
+    if from_rep is not None:
+        rep = _continuation(ikm, p, lbx, ubx, from_rep.x, from_rep)
+    elif warm and ikm.last is not None:
         rep = ikm.nlp.solve(ikm.last.x, p, lbx, ubx, lam_g0=ikm.last.lam_g, lam_x0=ikm.last.lam_x)
-    if rep is None or not rep.success:  # cold, or a failed warm start: from the closed form
+    if from_rep is None and (rep is None or not rep.success):  # cold, or a failed warm start
         if initial is not None:
             values = dict(initial)
             values.setdefault("ik_magnet_position", np.asarray(problem.magnet.position) / problem.tube.length)
             x0 = ikm.var.pack({k: v for k, v in values.items() if k in ikm.var.blocks})
         else:
-            x0 = _initial_point(ikm, problem, goal, goal_dir, model, start)
-        rep = _continuation(ikm, p, lbx, ubx, x0)
+            x0 = _initial_point(ikm, problem, goal, goal_dir, model, start, hint)
+        rep = _continuation(ikm, p, lbx, ubx, np.clip(x0, lbx, ubx))
     sol = ikm.var.unpack(rep.x)
+    L = problem.tube.length
     inputs = {"tensions": sol["ik_tension"], "phi": float(sol["ik_phi"][0]),
               "magnet_direction": sol["ik_magnet_direction"] / np.linalg.norm(sol["ik_magnet_direction"]),
-              "magnet_position": sol["ik_magnet_position"] * problem.tube.length if place_magnet
-              else np.asarray(problem.magnet.position)}
+              "magnet_position": sol["ik_magnet_position"] * L if place_magnet
+              else np.asarray(problem.magnet.position),
+              "insertion": float(sol["ik_insertion"][0]) * L if st.insertion else 0.0,
+              "extended_balls": problem.chain.extended_balls}
     inputs["field_direction"] = np.asarray(ikm.field_at_tip(rep.x, p)).ravel()
     inputs["field_direction"] /= np.linalg.norm(inputs["field_direction"])
     ikm.last = rep
@@ -266,11 +462,12 @@ CONTINUATION = ((5e-3, math.radians(10.0)), (POSITION_TOL, DIRECTION_TOL))
 """Objective scales (m, rad) of the cold IK solve: a soft goal first, then the real one."""
 
 
-def _continuation(ikm: IKModel, p, lbx, ubx, x0):
+def _continuation(ikm: IKModel, p, lbx, ubx, x0, warm=None):
     """Cold IK: first with soft objective scales (the closed-form start can be centimetres
-    off, and a stiff penalty then drives IPOPT into poor steps), then warm at the real ones."""
+    off, and a stiff penalty then drives IPOPT into poor steps), then warm at the real ones.
+    ``warm``: a neighbouring solution's report, whose multipliers start the first stage."""
     i = ikm.par.slice("ik_weights").start
-    rep = None
+    rep = warm
     for pos_scale, dir_scale in CONTINUATION:
         pk = np.array(p, dtype=float)
         pk[i + 4], pk[i + 5] = pos_scale, dir_scale
@@ -290,25 +487,42 @@ START_VARIANTS = (
 """Cold starts tried in turn by `ik_result` until one reproduces the goal."""
 
 
-def _initial_point(ikm: IKModel, problem, goal, goal_dir, model, variant: int = 0) -> np.ndarray:
-    guess = closed_form_guess(problem, goal, goal_dir, "extension" if variant == 1 else "tension")
-    tube_tip = np.asarray(cf.forward_result(problem, tensions=guess["tensions"],
-                                            base_rotation=guess["phi"])["tube_tip"])
-    field = guess["field_direction"]
-    if variant == 2 and np.linalg.norm(np.asarray(goal) - tube_tip) > 1e-6:
-        field = (np.asarray(goal) - tube_tip) / np.linalg.norm(np.asarray(goal) - tube_tip)
-    mdir = magnet_direction_for_field(problem.magnet.position, tube_tip, field)
-    if problem.chain.polarity == "proximal":
-        mdir = -mdir
-    if variant == 3:
-        mdir = -mdir
-    start = with_inputs(problem, guess["tensions"], guess["phi"], mdir)
+def _initial_point(ikm: IKModel, problem, goal, goal_dir, model, variant: int = 0,
+                   hint: dict | None = None) -> np.ndarray:
+    L = problem.tube.length
+    if hint is not None:
+        guess = {"tensions": list(hint["tensions"]), "phi": float(hint["phi"])}
+        ins = float(hint.get("insertion", 0.0))
+        mpos = np.asarray(hint.get("magnet_position", problem.magnet.position), float)
+        mdir = np.asarray(hint.get("magnet_direction", problem.magnet.direction), float)
+        mdir = mdir / np.linalg.norm(mdir)
+    else:
+        ins = 0.0
+        if ikm.structure.insertion:  # the closed form's insertion for this extension
+            free = frozenset({"insertion"})
+            ins = rank_extensions(problem, goal, goal_dir, free)[0]["insertion"]
+        moved = with_inputs(problem, [t.tension for t in problem.tube.tendons], problem.tube.base_rotation,
+                            problem.magnet.direction, insertion=ins)
+        guess = closed_form_guess(moved, goal, goal_dir, "extension" if variant == 1 else "tension")
+        tube_tip = np.asarray(cf.forward_result(moved, tensions=guess["tensions"],
+                                                base_rotation=guess["phi"])["tube_tip"])
+        field = guess["field_direction"]
+        if variant == 2 and np.linalg.norm(np.asarray(goal) - tube_tip) > 1e-6:
+            field = (np.asarray(goal) - tube_tip) / np.linalg.norm(np.asarray(goal) - tube_tip)
+        mpos = np.asarray(problem.magnet.position, float)
+        mdir = magnet_direction_for_field(mpos, tube_tip, field)
+        if problem.chain.polarity == "proximal":
+            mdir = -mdir
+        if variant == 3:
+            mdir = -mdir
+    start = with_inputs(problem, guess["tensions"], guess["phi"], mdir, mpos, insertion=ins)
     fm, rep, p, _ = solve_forward(start, model, refine=False)  # the IK NLP keeps this grid
     values = fm.var.unpack(rep.x)
     values["ik_tension"] = guess["tensions"]
     values["ik_phi"] = [guess["phi"]]
     values["ik_magnet_direction"] = mdir
-    values["ik_magnet_position"] = np.asarray(problem.magnet.position) / problem.tube.length
+    values["ik_magnet_position"] = mpos / L
+    values["ik_insertion"] = [ins / L]
     n_c = ikm.mech.tube.constraints.numel()
     lam = rep.lam_g
     if model == "coupled":
@@ -320,34 +534,49 @@ def _initial_point(ikm: IKModel, problem, goal, goal_dir, model, variant: int = 
 
 
 def ik_result(problem: Problem, goal, direction, model: str = "sequential",
-              place_magnet: bool = False, warm: bool = False, max_starts: int | None = None) -> dict:
+              place_magnet: bool = False, warm: bool = False, max_starts: int | None = None,
+              free=None) -> dict:
     """The `ik` object of docs/interface.md: solve, then re-solve forward from the found inputs.
 
     The cold starts of `START_VARIANTS` are tried in turn (after the warm start, with
     `warm`) until one reproduces the goal; otherwise the attempt closest to the goal is
-    reported as unreachable (or failed), with the reasons."""
+    reported as unreachable (or failed), with the reasons. ``free`` (names of
+    `FREE_NAMES`, default tension, rotation, magnet-direction; ``place_magnet`` adds
+    magnet-position): with ``extension``, each count of `rank_extensions` in turn (a
+    structure each) until one is solved; with ``insertion`` the closed form's insertion
+    for that count starts the solve."""
     t0 = time.perf_counter()
+    free = parse_free(free, place_magnet)
     goal = np.asarray(goal, float)
     v = np.asarray(direction, float)
     if not (np.all(np.isfinite(goal)) and np.all(np.isfinite(v))) or not np.any(v):
         raise ProblemError("ik: --goal and --direction need three finite numbers each, "
                            "the direction non-zero")
     v = v / np.linalg.norm(v)
-    outside = outside_reach(problem, goal) if problem.has_chain and problem.magnet else None
+    outside = outside_reach(problem, goal, free) if problem.has_chain and problem.magnet else None
     if outside is not None:  # known before any solve: answer at once
         return _unreachable_at_once(problem, goal, v, model, outside, time.perf_counter() - t0)
+    if problem.has_chain and problem.magnet is not None and problem.tube.tendons:
+        counts = [c["extended_balls"] for c in rank_extensions(problem, goal, v, free)]
+    else:
+        counts = [None]  # solve_ik names what is missing
     n_starts = len(START_VARIANTS) if max_starts is None else max(1, max_starts)
     plans = ([(True, 0)] if warm else []) + [(False, k) for k in range(n_starts)]
     best, tried = None, 0
     with ipopt_print_level(problem.solver.print_level):
-        for use_warm, start in plans:
-            tried += 1
-            out = _attempt(problem, goal, v, model, place_magnet, use_warm, start)
-            out["start"] = "warm" if use_warm else START_VARIANTS[start]
-            if best is None or out["status"] == "solved" or _score(out) < _score(best):
-                best = out
-            if out["status"] == "solved":
+        for n in counts:
+            prob_n = problem if n is None else replace(problem, chain=replace(problem.chain, extended_balls=n))
+            for use_warm, start in plans:
+                tried += 1
+                out = _attempt(prob_n, goal, v, model, free, use_warm, start)
+                out["start"] = "warm" if use_warm else START_VARIANTS[start]
+                if best is None or out["status"] == "solved" or _score(out) < _score(best):
+                    best = out
+                if out["status"] == "solved":
+                    break
+            if best["status"] == "solved":
                 break
+    best.pop("_rep", None)
     best["solver"]["seconds"] = time.perf_counter() - t0
     best["attempts"] = tried
     if best["status"] != "solved":
@@ -355,28 +584,33 @@ def ik_result(problem: Problem, goal, direction, model: str = "sequential",
     return best
 
 
-def outside_reach(problem: Problem, goal) -> str | None:
+def outside_reach(problem: Problem, goal, free: frozenset[str] = frozenset()) -> str | None:
     """Why no pose of the robot can put its tip at `goal`, or None when that is not known.
 
-    Two necessary conditions, in the base frame (origin at tube.base_position; the base
-    rotation is about z and changes neither distance used here):
+    Two necessary conditions, in the base frame (origin at tube.base_position, moved along
+    z by the insertion when it is free; the base rotation is about z and changes neither
+    distance used here):
 
     * the tip is at most the tube length plus the extended chain, L + n d (the tube's
-      axial stretch is well below the 1e-3 margin allowed), from the base;
+      axial stretch is well below the 1e-3 margin allowed), from the base (n: the
+      largest count allowed with ``extension`` free);
     * the tip cannot lie in the tube's own body at the base, nor behind the base on its
       axis: the cylinder of radius OD/2 about the axis for z < OD/2 (the tube leaves the
       clamp straight along +z and the robot cannot pass through its own material).
     """
     tube = problem.tube
     chain = problem.chain
-    n_d = chain.extended_balls * chain.ball_diameter if problem.has_chain else 0.0
+    n = max(extension_counts(problem, free)) if problem.has_chain else 0
+    n_d = n * chain.ball_diameter if problem.has_chain else 0.0
     reach = tube.length + n_d
     rel = np.asarray(goal, float) - np.asarray(tube.base_position, float)
-    dist = float(np.linalg.norm(rel))
+    lo, hi = (problem.ik.insertion_min, problem.ik.insertion_max) if "insertion" in free else (0.0, 0.0)
+    near = rel - np.array([0.0, 0.0, float(np.clip(rel[2], lo, hi))])  # the closest base
+    dist = float(np.linalg.norm(near))
     if dist > reach * (1 + 1e-3) + POSITION_TOL:
         return (f"the goal is {dist:.4g} m from the base, farther than the robot reaches "
                 f"(tube length + n d = {reach:.4g} m)")
-    rho, z = float(math.hypot(rel[0], rel[1])), float(rel[2])
+    rho, z = float(math.hypot(rel[0], rel[1])), float(rel[2] - lo)  # the base least inserted
     r = 0.5 * tube.outer_diameter
     if rho < r and z < r:
         where = "behind the base on its axis" if z < 0 else "inside the tube's own body at the base"
@@ -390,8 +624,10 @@ def _unreachable_at_once(problem: Problem, goal, v, model: str, reason: str, sec
     return {"model": model, "status": "unreachable", "reason": reason,
             "goal": goal.tolist(), "direction": v.tolist(),
             "tendon_tensions": None, "base_rotation": None, "field_direction": None,
+            "insertion": None, "extended_balls": problem.chain.extended_balls if problem.chain else None,
             "magnet": {"position": list(problem.magnet.position) if problem.magnet else None,
                        "direction": list(problem.magnet.direction) if problem.magnet else None},
+            "magnet_clearance": None, "family": None,
             "tip": None, "tip_direction": None, "position_error": None, "direction_error": None,
             "stable": None, "forward": None, "closest": None, "attempts": 0,
             "solver": {"status": "not solved (outside the reachable set)", "iterations": 0,
@@ -405,15 +641,59 @@ def _score(out: dict) -> float:
     return (0.0 if valid else 1e6) + 1e3 * out["position_error"] + math.degrees(out["direction_error"])
 
 
-def _attempt(problem, goal, v, model, place_magnet, warm, start) -> dict:
+def family(fwd: dict, problem: Problem) -> str | None:
+    """``chain_up`` / ``chain_down`` of a solved pose (docs/dexterity.md, 'Families').
+
+    b is the normal of the tube's bending plane, e_z x t_tip normalised (t_tip: the tube's
+    tip tangent; for a tube within 1e-3 rad of straight, e_z x u with u the world direction
+    of the most tensioned tendon, towards which the tube bends). With v the last chain link,
+    s = (t_tip x v) . b: ``chain_up`` when s > 0 (the chain turns on in the sense the tube
+    bends, towards the inside of the bend), ``chain_down`` when s < 0 (it turns back), None
+    when |s| < sin(0.5 deg) (the chain continues the tube's tangent: the switch)."""
+    if fwd is None or fwd.get("tube_tip_rotation") is None or fwd.get("tip_direction") is None:
+        return None
+    t = np.asarray(fwd["tube_tip_rotation"], float)[:, 2]
+    v = np.asarray(fwd["tip_direction"], float)
+    b = np.cross([0.0, 0.0, 1.0], t)
+    if np.linalg.norm(b) < 1e-3:
+        tendons = problem.tube.tendons
+        k = int(np.argmax([td.tension for td in tendons]))
+        ang = tendons[k].angle + problem.tube.base_rotation
+        b = np.cross([0.0, 0.0, 1.0], [math.cos(ang), math.sin(ang), 0.0])
+    b /= np.linalg.norm(b)
+    s = float(np.cross(t, v) @ b)
+    if abs(s) < math.sin(DIRECTION_TOL):
+        return None
+    return "chain_up" if s > 0 else "chain_down"
+
+
+def _attempt(problem, goal, v, model, free, warm, start, hint=None, from_rep=None) -> dict:
+    place_magnet = "magnet-position" in free
     initial = None
-    if place_magnet and not warm:
+    if place_magnet and not warm and from_rep is None:
         # the magnet stays put first (a well-posed start), then it is released
-        *_, fixed_sol = solve_ik(problem, goal, v, model, False, False, start)
+        *_, fixed_sol = solve_ik(problem if hint is None else _hinted(problem, hint), goal, v, model,
+                                 False, False, start, free=free - {"magnet-position"}, hint=hint)
         initial = fixed_sol
-    ikm, rep, inputs, p, nodes_s, sol = solve_ik(problem, goal, v, model, place_magnet, warm, start, initial)
+    ikm, rep, inputs, p, nodes_s, sol = solve_ik(problem, goal, v, model, False, warm, start, initial,
+                                                 free=free, hint=hint, from_rep=from_rep)
+    out = attempt_result(problem, goal, v, model, free, ikm, rep, inputs, p, sol)
+    out["_rep"] = rep  # the IK's own solution (warm starts of neighbours); not JSON
+    return out
+
+
+def _hinted(problem: Problem, hint: dict) -> Problem:
+    """The problem with a hint's magnet pose (the fixed-magnet pre-solve keeps it)."""
+    mag = replace(problem.magnet, position=tuple(float(c) for c in hint["magnet_position"]),
+                  direction=tuple(float(c) for c in hint["magnet_direction"]))
+    return replace(problem, magnet=mag)
+
+
+def attempt_result(problem, goal, v, model, free, ikm, rep, inputs, p, sol) -> dict:
+    """The `ik` object of one IK solve: its forward re-solve, errors, clearance, family."""
+    place_magnet = "magnet-position" in free
     found = with_inputs(problem, inputs["tensions"], inputs["phi"], inputs["magnet_direction"],
-                        inputs["magnet_position"] if place_magnet else None)
+                        inputs["magnet_position"] if place_magnet else None, inputs["insertion"])
     fwd = _round_trip(found, model, ikm, sol)
     if fwd["status"] == "solved":
         tip, tdir = np.asarray(fwd["tip"]), np.asarray(fwd["tip_direction"])
@@ -435,29 +715,47 @@ def _attempt(problem, goal, v, model, place_magnet, warm, start) -> dict:
         problems.append(f"position residual {1e3 * pos_err:.3f} mm > {1e3 * POSITION_TOL:.1f} mm")
     if dir_err > DIRECTION_TOL:
         problems.append(f"direction residual {math.degrees(dir_err):.3f} deg > {math.degrees(DIRECTION_TOL):.1f} deg")
+    clearance = fwd.get("magnet_clearance")
+    if place_magnet and clearance is not None and clearance < problem.ik.magnet_clearance - 1e-6:
+        problems.append(f"magnet clearance {1e3 * clearance:.3f} mm < ik.magnet_clearance "
+                        f"{1e3 * problem.ik.magnet_clearance:.3f} mm")
     if problems:
         status = "unreachable" if converged and fwd["status"] == "solved" and fwd["stable"] else "failed"
     else:
         status = "solved"
+    warnings = []
+    if place_magnet and problem.magnet.field == "dipole" and fwd.get("balls"):
+        near = float(np.min(np.linalg.norm(np.asarray(fwd["balls"]) - inputs["magnet_position"], axis=1)))
+        if near < 2 * problem.magnet.diameter:
+            warnings.append(f"the placed magnet's centre is {1e3 * near:.1f} mm from a ball, within 2 "
+                            f"magnet diameters: the point dipole is 12-30 % off there; use "
+                            "magnet.field = \"exact\"")
     out = {
         "model": model,
         "status": status,
         "reason": "; ".join(problems) if problems else None,
+        "free": sorted(free),
         "goal": goal.tolist(),
         "direction": v.tolist(),
         "tendon_tensions": [float(t) for t in inputs["tensions"]],
         "base_rotation": float(inputs["phi"]),
+        "insertion": float(inputs["insertion"]),
+        "extended_balls": int(inputs["extended_balls"]),
         "field_direction": inputs["field_direction"].tolist(),
         "magnet": {"position": [float(c) for c in inputs["magnet_position"]],
                    "direction": [float(c) for c in inputs["magnet_direction"]]},
+        "magnet_clearance": clearance,
+        "family": family(fwd, found) if fwd["status"] == "solved" else None,
         "tip": tip.tolist(),
         "tip_direction": tdir.tolist(),
         "position_error": pos_err,
         "direction_error": dir_err,
         "stable": fwd.get("stable"),
+        "warnings": warnings,
         "forward": fwd,
         "solver": rep.as_dict() | {"ipopt_seconds": rep.seconds, "objective": rep.f},
-        "units": {"length": "m", "angle": "rad", "force": "N"},
+        "units": {"length": "m", "angle": "rad", "force": "N", "insertion": "m",
+                  "magnet_clearance": "m"},
     }
     if status != "solved":
         out["closest"] = {"tip": tip.tolist(), "tip_direction": tdir.tolist(),
@@ -470,17 +768,36 @@ def _unreachable_reason(problem, goal, v, out) -> str:
     reasons = [out["reason"]] if out.get("reason") else []
     cfr = cf.ik_result(problem, goal, v)
     if cfr["status"] != "solved":
-        reasons.append(f"closed form: {cfr['reason']}")
-    at_bound = [f"tendon {i} at {'zero' if t < 1e-6 else 'ik.max_tension'}"
-                for i, t in enumerate(out["tendon_tensions"]) if t < 1e-6 or t > problem.ik.max_tension - 1e-6]
-    if at_bound:
-        reasons.append("bounds active: " + ", ".join(at_bound))
-    if out["magnet"]["position"] != list(problem.magnet.position):
-        dist = np.linalg.norm(np.asarray(out["magnet"]["position"]) - goal)
-        reasons.append(f"magnet region: distance to goal {dist:.3f} m (allowed {problem.ik.magnet_min_distance}"
-                       f" to {problem.ik.magnet_max_distance} m)")
+        reasons.append(f"closed form (base and extension as in the file): {cfr['reason']}")
+    reasons.extend(bounds_active(problem, out))
     reasons.append(f"best of {out['attempts']} starts")
     return "; ".join(reasons)
+
+
+def bounds_active(problem: Problem, out: dict, tol: float = 1e-6) -> list[str]:
+    """The input bounds an IK result sits on (tendons, insertion, magnet distance, clearance)."""
+    ik = problem.ik
+    reasons = []
+    at = [f"tendon {i} at {'zero' if t < tol else 'ik.max_tension'}"
+          for i, t in enumerate(out["tendon_tensions"]) if t < tol or t > ik.max_tension - tol]
+    if at:
+        reasons.append("bounds active: " + ", ".join(at))
+    if "insertion" in out.get("free", ()):
+        ins = out["insertion"]
+        if ins < ik.insertion_min + tol or ins > ik.insertion_max - tol:
+            reasons.append(f"insertion at its bound ({ins:.4g} m)")
+    if out["magnet"]["position"] != list(problem.magnet.position):
+        dist = float(np.linalg.norm(np.asarray(out["magnet"]["position"]) - goal_of(out)))
+        reasons.append(f"magnet region: distance to goal {dist:.3f} m (allowed {ik.magnet_min_distance}"
+                       f" to {ik.magnet_max_distance} m)")
+        cl = out.get("magnet_clearance")
+        if cl is not None and cl < ik.magnet_clearance + 2e-3:
+            reasons.append(f"magnet clearance {1e3 * cl:.2f} mm (at its keep-out)")
+    return reasons
+
+
+def goal_of(out: dict) -> np.ndarray:
+    return np.asarray(out["goal"], float)
 
 
 def _round_trip(found: Problem, model: str, ikm: IKModel, sol: dict) -> dict:

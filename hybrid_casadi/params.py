@@ -185,6 +185,11 @@ class IKOptions:
     keepout_sphere_radius: float = 0.0
     regularization: str = "tension"
     direction_weight: float = 1.0
+    magnet_clearance: float = 0.005  # m, magnet cylinder to robot surface (magnet-position free)
+    insertion_min: float = 0.0  # m, base moved along world z (insertion free)
+    insertion_max: float = 0.05  # m
+    extended_balls_min: int = 1  # extension free
+    extended_balls_max: int = 10
 
 
 @dataclass(frozen=True)

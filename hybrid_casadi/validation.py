@@ -43,6 +43,9 @@ ik.magnet_min_distance, ik.magnet_max_distance   0 .. 100             m
 ik.keepout_point, ik.keepout_sphere_center       |x| <= 100           m
 ik.keepout_sphere_radius                         0 .. 100             m
 ik.direction_weight                              0 .. 1e6             1
+ik.magnet_clearance                              0 .. 100             m
+ik.insertion_min <= ik.insertion_max (each)      |x| <= 100           m
+ik.extended_balls_min <= ik.extended_balls_max   1 .. 100             1
 ===============================================  ===================  ==========
 
 `solver.nodes` must be at least the number of segments into which the load points and
@@ -150,6 +153,11 @@ IK = {
     "keepout_sphere_radius": Key("float", False, non_negative),
     "regularization": Key("str", False, None, ("tension", "far")),
     "direction_weight": Key("float", False, non_negative),
+    "magnet_clearance": Key("float", False, non_negative),
+    "insertion_min": Key("float"),
+    "insertion_max": Key("float"),
+    "extended_balls_min": Key("int", False, positive),
+    "extended_balls_max": Key("int", False, positive),
 }
 TOP = {
     "name": Key("str"),
@@ -216,6 +224,11 @@ LIMITS: dict[str, tuple[float | None, float, str]] = {
     "ik.keepout_sphere_center": (None, 100.0, "m"),
     "ik.keepout_sphere_radius": (None, 100.0, "m"),
     "ik.direction_weight": (None, 1e6, ""),
+    "ik.magnet_clearance": (None, 100.0, "m"),
+    "ik.insertion_min": (None, 100.0, "m"),
+    "ik.insertion_max": (None, 100.0, "m"),
+    "ik.extended_balls_min": (None, MAX_BALLS, ""),
+    "ik.extended_balls_max": (None, MAX_BALLS, ""),
 }
 ARRAY_LIMITS = {"tube.tendons": MAX_TENDONS, "loads": MAX_LOADS}
 
@@ -394,3 +407,8 @@ def check_consistency(doc: dict, source: str) -> None:
     if lo >= hi:
         raise _fail(source, "ik.magnet_min_distance",
                     f"must be < ik.magnet_max_distance ({hi}), got {lo}")
+    for low, high, lo_v, hi_v in (("insertion_min", "insertion_max", 0.0, 0.05),
+                                  ("extended_balls_min", "extended_balls_max", 1, 10)):
+        lo, hi = ik.get(low, lo_v), ik.get(high, hi_v)
+        if lo > hi:
+            raise _fail(source, f"ik.{low}", f"must be <= ik.{high} ({hi}), got {lo}")
