@@ -14,13 +14,13 @@ matplotlib backend) and loads neither CasADi's solvers nor matplotlib; the comma
 its process-wide options where the process starts.
 """
 
-from .api import MODELS, forward, inverse, load_problem, sweep, workspace
+from .api import MODELS, dexterity, forward, inverse, load_problem, sweep, workspace
 from .document import to_document, with_values
 from .params import MU0, Chain, Environment, Magnet, PointLoad, Problem, Tendon, Tube
 from .results import ForwardResult, IKResult, Result, WorkspaceResult
 from .validation import ProblemError
 
 __all__ = ["MODELS", "MU0", "Chain", "Environment", "ForwardResult", "IKResult", "Magnet", "PointLoad",
-           "Problem", "ProblemError", "Result", "Tendon", "Tube", "WorkspaceResult", "forward", "inverse",
+           "Problem", "ProblemError", "Result", "Tendon", "Tube", "WorkspaceResult", "dexterity", "forward", "inverse",
            "load_problem", "sweep", "to_document", "with_values", "workspace"]
 __version__ = "0.1.0"

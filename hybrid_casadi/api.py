@@ -117,7 +117,7 @@ def forward(problem: Problem, model: str = "sequential", *, starts: int | None =
 
 
 def inverse(problem: Problem, goal, direction, model: str = "sequential", *,
-            place_magnet: bool = False, warm: bool = False) -> IKResult:
+            place_magnet: bool = False, warm: bool = False, free=None) -> IKResult:
     """Inverse kinematics: the inputs that put the distal ball at ``goal`` along ``direction``.
 
     Parameters
@@ -134,6 +134,11 @@ def inverse(problem: Problem, goal, direction, model: str = "sequential", *,
         Also choose the external magnet's position (within the ``[ik]`` region).
     warm : bool
         Try the last solution of the same structure first (paths of goals).
+    free : str or iterable of str, optional
+        The inputs to solve for (mechanics models): ``tension``, ``rotation``,
+        ``magnet-direction`` (the default set), ``magnet-position`` (= ``place_magnet``),
+        ``insertion`` (the base moved along world z, ``ik.insertion_min .. max``, m) and
+        ``extension`` (the number of extended balls); the others keep their problem values.
 
     Returns
     -------
@@ -158,7 +163,56 @@ def inverse(problem: Problem, goal, direction, model: str = "sequential", *,
         return IKResult(ik_result(problem, goal, direction))
     from .ik import ik_result
 
-    return IKResult(ik_result(problem, goal, direction, model=model, place_magnet=place_magnet, warm=warm))
+    return IKResult(ik_result(problem, goal, direction, model=model, place_magnet=place_magnet, warm=warm,
+                              free=free))
+
+
+def dexterity(problem: Problem, target, plane: str = "both", directions: int = 24,
+              model: str = "sequential", free=None, **options):
+    """A target approached from every direction of the front and/or side circle (paper V-B).
+
+    Each plane's K directions are solved as a continuation around the circle, both ways,
+    with ranked cold starts and mirror images where no neighbour helps
+    (`hybrid_casadi.dexterity_search`, docs/dexterity.md). Only a stable forward re-solve
+    within 0.1 mm and 0.5 degree counts as met.
+
+    Parameters
+    ----------
+    problem : Problem
+        The robot, the magnet (use ``magnet.field = "exact"`` when it comes close) and the
+        ``[ik]`` bounds.
+    target : (3,) array_like
+        The distal ball's goal, m.
+    plane : {"both", "front", "side"}
+        Front: directions (cos a, sin a, 0); side: (sin a, 0, cos a).
+    directions : int
+        Directions per plane, a = 2 pi k / K.
+    model : {"sequential", "coupled"}
+    free : str or iterable of str, optional
+        Free inputs as in `inverse` (the demonstration frees all six).
+    **options
+        ``max_cold``, ``both_ways``, ``mirrors`` of `dexterity_search.solve_circle`.
+
+    Returns
+    -------
+    DexterityResult
+        ``directions`` (one dict per requested direction, the entries of dexterity.json),
+        ``summary`` (met counts per plane and family, the family switches), ``to_json()``.
+
+    Examples
+    --------
+    >>> import hybrid_casadi as hc
+    >>> p = hc.load_problem("problems/dexterity.toml", {"magnet.field": "exact"})
+    >>> r = hc.dexterity(p, [0.025, 0.0, 0.110], plane="front", directions=1,
+    ...                  free="tension,rotation,magnet-direction,magnet-position,insertion,extension")
+    ...                  # doctest: +SKIP (tens of seconds: cold IK solves)
+    >>> r.summary["front"]["requested"]  # doctest: +SKIP
+    1
+    """
+    check_model(model, ("sequential", "coupled"))
+    from .dexterity_search import DexterityResult, dexterity_document
+
+    return DexterityResult(dexterity_document(problem, target, plane, directions, model, free, **options))
 
 
 def workspace(problem: Problem) -> WorkspaceResult:

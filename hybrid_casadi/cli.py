@@ -30,7 +30,7 @@ class _Parser(argparse.ArgumentParser):
         raise ProblemError(f"{self.prog}: {message}")
 
 
-COMMANDS = ("forward", "ik", "batch", "workspace")
+COMMANDS = ("forward", "ik", "batch", "workspace", "dexterity")
 """The subcommands, each a module of `hybrid_casadi.commands` with `register` and `run`."""
 
 

@@ -36,6 +36,7 @@ import numpy as np
 
 from . import ik as ikmod
 from .params import Problem
+from .results import Result
 from .solve import ipopt_print_level
 from .validation import ProblemError
 
@@ -104,7 +105,8 @@ def solve_direction(problem: Problem, goal, v, model: str, free: frozenset[str],
 
     for nb in neighbours:
         prob_n = _with_extension(problem, nb["extended_balls"])
-        out = ikmod._attempt(prob_n, goal, v, model, free, False, 0, from_rep=nb["_rep"])
+        out = ikmod._attempt(prob_n, goal, v, model, free, False, 0, from_rep=nb["_rep"],
+                             from_dir=nb["direction"])
         out["start"] = f"continuation from {math.degrees(nb['angle']):.1f} deg"
         steps.append((nb["angle"], out))
         if consider(out):
@@ -324,3 +326,119 @@ def circle_summary(entries: list[dict]) -> dict:
         if a["status"] == b["status"] == "solved" and a["family"] != b["family"] and K > 1:
             switches.append({"between": [a["angle"], b["angle"]], "families": [a["family"], b["family"]]})
     return {"requested": K, "met": len(met), "met_by_family": fams, "switches": switches}
+
+
+# ---------------------------------------------------------------------- the command's document
+def dexterity_document(problem: Problem, target, plane: str = "both", directions: int = 24,
+                       model: str = "sequential", free=None, **options) -> dict:
+    """The ``dexterity.json`` object (docs/interface.md): every requested direction of the
+    plane(s), the counts per plane (`circle_summary`), SI units."""
+    from .document import to_document
+
+    planes = PLANES if plane == "both" else (plane,)
+    for pl in planes:
+        direction_of(pl, 0.0)  # validates the name
+    free_set = ikmod.parse_free(free)
+    t0 = time.perf_counter()
+    entries, summary = [], {}
+    for pl in planes:
+        es = solve_circle(problem, target, pl, directions, model, free_set, **options)
+        entries.extend(es)
+        summary[pl] = circle_summary(es)
+    return {"target": [float(c) for c in target], "model": model, "free": sorted(free_set),
+            "field": problem.magnet.field, "planes": list(planes), "directions_per_plane": int(directions),
+            "problem": to_document(problem), "directions": entries, "summary": summary,
+            "seconds": time.perf_counter() - t0,
+            "units": {"length": "m", "angle": "rad", "force": "N", "insertion": "m",
+                      "magnet_clearance": "m", "seconds": "s"}}
+
+
+def plot_dexterity(doc: dict, path) -> None:
+    """Fig. 6 of the paper, simulated: per plane, every met configuration overlaid (tube,
+    balls, the magnet's centre and dipole), the requested directions (arrows into the target,
+    green when met, grey otherwise) and the reached ones (black ticks)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+
+    planes = doc["planes"]
+    fig, axes = plt.subplots(1, len(planes), figsize=(6.2 * len(planes), 6.0), squeeze=False)
+    g = np.asarray(doc["target"]) * 1e3
+    views = {"front": (0, 1, "x [mm] (up)", "y [mm]"), "side": (2, 0, "z [mm] (insertion axis)", "x [mm] (up)")}
+    cmap = plt.get_cmap("hsv")
+    for ax, pl in zip(axes[0], planes, strict=True):
+        i, j, xl, yl = views[pl]
+        es = [e for e in doc["directions"] if e["plane"] == pl]
+        met = [e for e in es if e["status"] == "solved"]
+        for e in met:
+            c = cmap(e["angle"] / (2 * math.pi))
+            ls = "-" if e["family"] != "chain_down" else "--"
+            if e.get("centerline"):
+                cl = np.asarray(e["centerline"])[:, 1:] * 1e3
+                ax.plot(cl[:, i], cl[:, j], ls, color=c, lw=1.2, alpha=0.8)
+            if e.get("balls"):
+                n_out = e["extended_balls"]
+                for b in (np.asarray(e["balls"]) * 1e3)[-n_out:]:
+                    ax.add_patch(Circle((b[i], b[j]), 1.5875, fc=c, ec="k", lw=0.3, alpha=0.7))
+            mp = np.asarray(e["magnet"]["position"]) * 1e3
+            md = np.asarray(e["magnet"]["direction"])
+            ax.plot(mp[i], mp[j], "s", color=c, ms=4, alpha=0.8)
+            ax.annotate("", xy=(mp[i] + 8 * md[i], mp[j] + 8 * md[j]), xytext=(mp[i], mp[j]),
+                        arrowprops={"arrowstyle": "-|>", "color": c, "lw": 0.8})
+        for e in es:
+            v = np.asarray(e["direction"])[[i, j]]
+            tail = g[[i, j]] - 16 * v
+            ax.annotate("", xy=tail + 11 * v, xytext=tail,
+                        arrowprops={"arrowstyle": "-|>", "color": "green" if e["status"] == "solved" else "0.7",
+                                    "lw": 1.0, "mutation_scale": 7})
+            if e["status"] == "solved":
+                w = np.asarray(e["tip_direction"])[[i, j]]
+                ax.plot([g[i] + 3 * w[0], g[i] + 7 * w[0]], [g[j] + 3 * w[1], g[j] + 7 * w[1]], "k-", lw=0.8)
+        ax.plot(g[i], g[j], "*", ms=14, mfc="gold", mec="k", zorder=10)
+        s = doc["summary"][pl]
+        fams = ", ".join(f"{k} {n}" for k, n in sorted(s["met_by_family"].items())) or "none"
+        ax.set_title(f"{pl} view: {s['met']}/{s['requested']} directions met ({fams})\n"
+                     f"{doc['model']}, field {doc['field']}; solid chain_up, dashed chain_down", fontsize=9)
+        ax.set_xlabel(xl)
+        ax.set_ylabel(yl)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"Dexterity at the target {np.round(g, 1).tolist()} mm (gold star): arrows = requested "
+                 "approach directions (green: met within 0.1 mm / 0.5 deg, stable); squares = magnet "
+                 "centres with their dipoles; colour = requested angle", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+class DexterityResult(Result):
+    """A dexterity run (``hybrid-casadi dexterity``, ``DIR/dexterity.json``).
+
+    Attributes: ``directions`` (list of dicts, one per requested direction: ``plane``,
+    ``angle`` rad, ``status``, the inputs found, ``tip`` m, errors, ``stable``, ``family``);
+    ``summary`` (per plane: ``requested``, ``met``, ``met_by_family``, ``switches``).
+    """
+
+    @property
+    def directions(self) -> list[dict]:
+        return self.data["directions"]
+
+    @property
+    def summary(self) -> dict:
+        return self.data["summary"]
+
+    def met(self, plane: str) -> list[float]:
+        """Angles (rad) of the met directions of a plane."""
+        return [e["angle"] for e in self.directions if e["plane"] == plane and e["status"] == "solved"]
+
+    def summary_text(self) -> str:
+        lines = [f"dexterity at {[round(1e3 * c, 2) for c in self.data['target']]} mm, "
+                 f"{self.data['model']}, field {self.data['field']}, free {','.join(self.data['free'])}"]
+        for pl, s in self.summary.items():
+            fams = ", ".join(f"{k}: {n}" for k, n in sorted(s["met_by_family"].items())) or "none"
+            sw = "; ".join(f"{math.degrees(a):.1f}-{math.degrees(b):.1f} deg" for a, b in
+                           (x["between"] for x in s["switches"])) or "none"
+            lines.append(f"  {pl}: {s['met']}/{s['requested']} met ({fams}); family switches: {sw}")
+        return "\n".join(lines)

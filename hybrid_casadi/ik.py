@@ -404,7 +404,7 @@ def magnet_starts(problem: Problem, goal, goal_dir, tube_tip) -> list[dict]:
 # ---------------------------------------------------------------------- solve
 def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
              place_magnet: bool = False, warm: bool = False, start: int = 0, initial: dict | None = None,
-             *, free=None, hint: dict | None = None, from_rep=None):
+             *, free=None, hint: dict | None = None, from_rep=None, from_dir=None):
     """Solve the IK NLP; returns (ik model, report, inputs dict, parameters, nodes, solution).
 
     `warm` starts from the last solution of the same structure; otherwise, or when that
@@ -412,7 +412,7 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
     variable blocks, e.g. another IK model's solution) when given, or `hint` (inputs:
     tensions, phi, insertion, magnet_position, magnet_direction) through a forward solve.
     `from_rep` (a `SolveReport` of the same structure, e.g. a neighbouring direction's)
-    is a warm start that goes through the soft-then-stiff continuation. ``free`` is the
+    is a warm start, walked from its goal direction `from_dir` to `goal_dir` (`_direction_path`). ``free`` is the
     set of free inputs (`parse_free`; ``place_magnet`` adds magnet-position)."""
     if not problem.has_chain or problem.magnet is None:
         raise ProblemError(f"{problem.source}: chain: inverse kinematics on the mechanics model "
@@ -433,7 +433,7 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
     lbx, ubx = ikm.bounds(problem, goal, free)
     rep = None
     if from_rep is not None:
-        rep = _continuation(ikm, p, lbx, ubx, from_rep.x, from_rep)
+        rep = _direction_path(ikm, p, lbx, ubx, from_rep, from_dir, goal_dir)
     elif warm and ikm.last is not None:
         rep = ikm.nlp.solve(ikm.last.x, p, lbx, ubx, lam_g0=ikm.last.lam_g, lam_x0=ikm.last.lam_x)
     if from_rep is None and (rep is None or not rep.success):  # cold, or a failed warm start
@@ -475,6 +475,32 @@ def _continuation(ikm: IKModel, p, lbx, ubx, x0, warm=None):
             rep = ikm.nlp.solve(x0, pk, lbx, ubx)
         else:
             rep = ikm.nlp.solve(rep.x, pk, lbx, ubx, lam_g0=rep.lam_g, lam_x0=rep.lam_x)
+    return rep
+
+
+PATH_STEP = math.radians(5.0)
+"""Largest change of the goal direction per warm step of `_direction_path`."""
+
+
+def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir):
+    """Warm continuation from a neighbouring solution: the goal direction is turned from
+    `from_dir` to `goal_dir` in steps of at most `PATH_STEP` (great-circle), each a warm
+    IPOPT solve at the real objective scales from the previous primal-dual point."""
+    i = ikm.par.slice("ik_goal_direction").start
+    a = np.asarray(goal_dir, float) if from_dir is None else np.asarray(from_dir, float)
+    b = np.asarray(goal_dir, float)
+    angle = math.acos(float(np.clip(a @ b, -1.0, 1.0)))
+    steps = max(1, math.ceil(angle / PATH_STEP))
+    for k in range(1, steps + 1):
+        if angle > 1e-12:  # slerp
+            u = (math.sin((1 - k / steps) * angle) * a + math.sin(k / steps * angle) * b) / math.sin(angle)
+        else:
+            u = b
+        pk = np.array(p, dtype=float)
+        pk[i:i + 3] = u / np.linalg.norm(u)
+        rep = ikm.nlp.solve(rep.x, pk, lbx, ubx, lam_g0=rep.lam_g, lam_x0=rep.lam_x)
+        if not rep.success:
+            break
     return rep
 
 
@@ -543,7 +569,8 @@ def ik_result(problem: Problem, goal, direction, model: str = "sequential",
     reported as unreachable (or failed), with the reasons. ``free`` (names of
     `FREE_NAMES`, default tension, rotation, magnet-direction; ``place_magnet`` adds
     magnet-position): with ``extension``, each count of `rank_extensions` in turn (a
-    structure each) until one is solved; with ``insertion`` the closed form's insertion
+    structure each) from the first start until one is solved, then the two best-ranked
+    counts from the other starts; with ``insertion`` the closed form's insertion
     for that count starts the solve."""
     t0 = time.perf_counter()
     free = parse_free(free, place_magnet)
@@ -562,11 +589,15 @@ def ik_result(problem: Problem, goal, direction, model: str = "sequential",
         counts = [None]  # solve_ik names what is missing
     n_starts = len(START_VARIANTS) if max_starts is None else max(1, max_starts)
     plans = ([(True, 0)] if warm else []) + [(False, k) for k in range(n_starts)]
+    if len(counts) > 1:  # every count from the first start, then the best two from the others
+        rounds = [(n, plans[:1 + warm]) for n in counts] + [(n, plans[1 + warm:]) for n in counts[:2]]
+    else:
+        rounds = [(counts[0], plans)]
     best, tried = None, 0
     with ipopt_print_level(problem.solver.print_level):
-        for n in counts:
+        for n, n_plans in rounds:
             prob_n = problem if n is None else replace(problem, chain=replace(problem.chain, extended_balls=n))
-            for use_warm, start in plans:
+            for use_warm, start in n_plans:
                 tried += 1
                 out = _attempt(prob_n, goal, v, model, free, use_warm, start)
                 out["start"] = "warm" if use_warm else START_VARIANTS[start]
@@ -667,7 +698,7 @@ def family(fwd: dict, problem: Problem) -> str | None:
     return "chain_up" if s > 0 else "chain_down"
 
 
-def _attempt(problem, goal, v, model, free, warm, start, hint=None, from_rep=None) -> dict:
+def _attempt(problem, goal, v, model, free, warm, start, hint=None, from_rep=None, from_dir=None) -> dict:
     place_magnet = "magnet-position" in free
     initial = None
     if place_magnet and not warm and from_rep is None:
@@ -676,7 +707,7 @@ def _attempt(problem, goal, v, model, free, warm, start, hint=None, from_rep=Non
                                  False, False, start, free=free - {"magnet-position"}, hint=hint)
         initial = fixed_sol
     ikm, rep, inputs, p, nodes_s, sol = solve_ik(problem, goal, v, model, False, warm, start, initial,
-                                                 free=free, hint=hint, from_rep=from_rep)
+                                                 free=free, hint=hint, from_rep=from_rep, from_dir=from_dir)
     out = attempt_result(problem, goal, v, model, free, ikm, rep, inputs, p, sol)
     out["_rep"] = rep  # the IK's own solution (warm starts of neighbours); not JSON
     return out

@@ -8,7 +8,13 @@ Per model (sequential, coupled):
 * warm: a path of 30 nearby goals (forward solves of slowly varying inputs), solved in order
   with warm=True: `solve_ik(..., warm=True)` and `ik_result(..., warm=True)` timed separately.
 
-    python scripts/bench_ik.py [--models sequential,coupled] [--goals 20] [--path 30]
+* circle (``--circle K``): the dexterity continuation of hybrid_casadi/dexterity_search.py on
+  problems/dexterity.toml (exact field, every input free) at the target (25, 0, 110) mm: one
+  cold solve of the first front-view direction, then K - 1 warm steps of 360/K deg around the
+  circle (`solve_ik(from_rep=...)`, each turned in steps of at most 5 deg), the NLP time and
+  the round trip (forward re-solve + stability) timed apart.
+
+    python scripts/bench_ik.py [--models sequential,coupled] [--goals 20] [--path 30] [--circle K]
 """
 
 from __future__ import annotations
@@ -109,6 +115,45 @@ def bench(problem, model, n_goals, n_path, seed):
     print(f"  goal >= 20 warm solves/s: {'met' if rate >= 20 else 'NOT met'} ({rate:.1f})")
 
 
+def bench_circle(model: str, K: int) -> None:
+    from hybrid_casadi import dexterity_search as ds
+    from hybrid_casadi import ik as ikmod
+
+    problem = load_problem(ROOT / "problems" / "dexterity.toml")
+    free = ikmod.parse_free("tension,rotation,magnet-direction,magnet-position,insertion,extension")
+    goal = np.array([0.025, 0.0, 0.110])
+    t0 = time.perf_counter()
+    out, _ = ds.solve_direction(problem, goal, ds.direction_of("front", 0.0), model, free, max_cold=3)
+    cold = time.perf_counter() - t0
+    print(f"{model}: circle of {K} front-view directions at {goal.tolist()} m")
+    print(f"  cold (first direction, with NLP builds): {cold:.1f} s, {out['status']}, start {out['start']}")
+    if out["status"] != "solved":
+        return
+    t_nlp, t_rt, ok, prev, v_prev = [], [], 0, out, ds.direction_of("front", 0.0)
+    for k in range(1, K):
+        v = ds.direction_of("front", 2 * math.pi * k / K)
+        prob_n = ds._with_extension(problem, prev["extended_balls"])
+        t1 = time.perf_counter()
+        ikm, rep, inputs, p, _, sol = ikmod.solve_ik(prob_n, goal, v, model, free=free,
+                                                     from_rep=prev["_rep"], from_dir=v_prev)
+        t2 = time.perf_counter()
+        r = ikmod.attempt_result(prob_n, goal, v, model, free, ikm, rep, inputs, p, sol)
+        t3 = time.perf_counter()
+        t_nlp.append(t2 - t1)
+        t_rt.append(t3 - t2)
+        if r["status"] != "solved":
+            print(f"  step {k}: {r['status']} ({r['reason']}); the continuation stops")
+            break
+        ok += 1
+        r["_rep"] = rep
+        prev, v_prev = r, v
+    if t_nlp:
+        print(f"  warm steps: {ok}/{len(t_nlp)} solved; NLP median {1e3 * statistics.median(t_nlp):.0f} ms "
+              f"-> {len(t_nlp) / sum(t_nlp):.1f} IK solves/s; with the round trip "
+              f"{len(t_nlp) / (sum(t_nlp) + sum(t_rt)):.1f} directions/s "
+              f"(round trip median {1e3 * statistics.median(t_rt):.0f} ms)")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--problem", default=str(ROOT / "problems" / "paper.toml"))
@@ -116,7 +161,12 @@ def main(argv=None):
     ap.add_argument("--goals", type=int, default=20)
     ap.add_argument("--path", type=int, default=30)
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--circle", type=int, default=0, metavar="K", help="benchmark the dexterity continuation")
     args = ap.parse_args(argv)
+    if args.circle:
+        for model in [m.strip() for m in args.models.split(",") if m.strip()]:
+            bench_circle(model, args.circle)
+        return
     problem = load_problem(args.problem)
     problem = replace(problem, solver=replace(problem.solver, nodes=20))
     for model in [m.strip() for m in args.models.split(",") if m.strip()]:

@@ -1,0 +1,215 @@
+"""Inverse kinematics over every input (insertion, extension, magnet pose) and the dexterity
+search (hybrid_casadi/ik.py, hybrid_casadi/dexterity_search.py, docs/dexterity.md).
+
+References are independent of the code under test: the exact signed distance of
+`geometry.signed_distance_cylinder` for the smooth keep-out, the closed-form forward
+kinematics for the ranked (extension, insertion) candidates, the y -> -y mirror symmetry of
+the forward statics, and round trips (goals built reachable by construction from seeded
+random inputs that include an insertion and an extension other than the file's).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from helpers import PROBLEMS, run_cli
+
+from hybrid_casadi import closedform as cf
+from hybrid_casadi import dexterity_search as ds
+from hybrid_casadi import ik as ikmod
+from hybrid_casadi.geometry import signed_distance_cylinder
+from hybrid_casadi.ik import ik_result, keepout_body, parse_free, rank_extensions, with_inputs
+from hybrid_casadi.problem import load_problem
+from hybrid_casadi.statics import forward_result
+from hybrid_casadi.validation import ProblemError
+
+PAPER = PROBLEMS / "paper.toml"
+POS_TOL, DIR_TOL = 1e-4, math.radians(0.5)
+SEED = 20250111
+ALL = "tension,rotation,magnet-direction,insertion,extension"
+
+
+@pytest.fixture(scope="module")
+def problem():
+    p = load_problem(PAPER)
+    return replace(p, solver=replace(p.solver, nodes=20))
+
+
+# ---------------------------------------------------------------------- pieces
+def test_keepout_is_conservative_and_tight():
+    """g(p) >= 0 implies the exact signed distance is >= delta; on the axis beyond the cap
+    the body overestimates by at most the factor 2^(1/8)."""
+    rng = np.random.default_rng(SEED)
+    c, a = np.array([0.01, -0.02, 0.2]), rng.normal(size=3)
+    a /= np.linalg.norm(a)
+    R, H, delta = 0.0381, 0.01905, 0.008
+    pts = c + rng.uniform(-0.12, 0.12, size=(20000, 3))
+    g = np.array([keepout_body(p, c, a, R, H, delta) for p in pts])
+    sd = signed_distance_cylinder(pts, c, a, R, 2 * H)
+    assert np.all(sd[g >= 0] >= delta - 1e-12)
+    assert np.mean(g >= 0) > 0.5  # and it is not vacuous
+    on_axis = c + (2 ** 0.125 * (H + delta) + 1e-9) * a
+    assert keepout_body(on_axis, c, a, R, H, delta) >= 0
+
+
+def test_parse_free():
+    assert parse_free(None) == frozenset(ikmod.DEFAULT_FREE)
+    assert parse_free("tension, insertion", place_magnet=True) == {"tension", "insertion", "magnet-position"}
+    with pytest.raises(ProblemError, match="unknown input"):
+        parse_free("tension,wobble")
+
+
+def test_ranked_candidates_place_the_tube_tip(problem):
+    """A candidate with zero residual: the closed-form forward kinematics from its inputs
+    (tension, phi, base moved by the insertion) puts the tube tip at p_g - n d v."""
+    goal, v = np.array([0.025, 0.0, 0.110]), np.array([0.0, 1.0, 0.0])
+    cands = rank_extensions(problem, goal, v, parse_free(ALL))
+    assert [c["extended_balls"] for c in cands] != [] and cands[0]["residual"] < 1e-9
+    for c in cands:
+        if c["residual"] > 1e-9:
+            continue
+        moved = with_inputs(problem, c["tensions"], c["phi"], problem.magnet.direction,
+                            insertion=c["insertion"])
+        tt = np.asarray(cf.forward_result(moved)["tube_tip"])
+        want = goal - c["extended_balls"] * problem.chain.ball_diameter * v
+        assert np.linalg.norm(tt - want) < 1e-9, c
+        assert problem.ik.insertion_min <= c["insertion"] <= problem.ik.insertion_max
+
+
+def test_family_sign():
+    """A chain turning on in the tube's bending sense is chain_up, back is chain_down, and
+    the mirror image (y -> -y) keeps the family."""
+    p = load_problem(PAPER)
+    k = 0.6
+    R = np.eye(3)
+    R[:, 2] = [math.sin(k), 0.0, math.cos(k)]
+    up = [math.sin(k + 0.5), 0.0, math.cos(k + 0.5)]
+    down = [math.sin(k - 0.5), 0.0, math.cos(k - 0.5)]
+    assert ikmod.family({"tube_tip_rotation": R.tolist(), "tip_direction": up}, p) == "chain_up"
+    assert ikmod.family({"tube_tip_rotation": R.tolist(), "tip_direction": down}, p) == "chain_down"
+    M = np.diag([1.0, -1.0, 1.0])
+    Rm = M @ R
+    assert ikmod.family({"tube_tip_rotation": Rm.tolist(), "tip_direction": (M @ up).tolist()}, p) == "chain_up"
+    assert ikmod.family({"tube_tip_rotation": R.tolist(), "tip_direction": R[:, 2].tolist()}, p) is None
+
+
+def test_mirror_inputs_mirror_the_forward_solve(problem):
+    """The y -> -y image of a pose's inputs solves to the mirror image of its tip."""
+    entry = {"tendon_tensions": [6.0], "base_rotation": 0.9, "insertion": 0.01, "extended_balls": 4,
+             "magnet": {"position": [0.03, 0.05, 0.2], "direction": [0.3, 0.8, -0.5]}}
+    m = ds.mirror_inputs(problem, entry)
+    a = forward_result(with_inputs(problem, [6.0], 0.9, entry["magnet"]["direction"],
+                                   entry["magnet"]["position"], 0.01), "sequential")
+    b = forward_result(with_inputs(problem, m["tensions"], m["phi"], m["magnet_direction"],
+                                   m["magnet_position"], m["insertion"]), "sequential")
+    M = np.diag([1.0, -1.0, 1.0])
+    assert np.allclose(M @ np.asarray(a["tip"]), b["tip"], atol=1e-9)
+    assert np.allclose(M @ np.asarray(a["tip_direction"]), b["tip_direction"], atol=1e-8)
+
+
+def test_direction_of_planes():
+    assert np.allclose(ds.direction_of("front", math.pi / 2), [0, 1, 0])
+    assert np.allclose(ds.direction_of("side", math.pi / 2), [1, 0, 0])
+    with pytest.raises(ProblemError):
+        ds.direction_of("top", 0.0)
+
+
+# ---------------------------------------------------------------------- round trips
+def goals_with_insertion(problem, model, count, seed=SEED, place_magnet=False):
+    """Seeded random inputs solved forward: tension U[0, 12] N, phi U[-pi, pi], magnet
+    direction uniform, insertion U[5, 45] mm and 2, 3, 5 or 6 extended balls (the file has
+    4), with `place_magnet` the magnet 60-110 mm from the straight tube's tip, ahead of it,
+    and clear of the robot by at least ik.magnet_clearance + 2 mm."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(4 * count):
+        t = float(rng.uniform(0.0, 12.0))
+        phi = float(rng.uniform(-math.pi, math.pi))
+        m = rng.normal(size=3)
+        m /= np.linalg.norm(m)
+        ins = float(rng.uniform(0.005, 0.045))
+        n = int(rng.choice([2, 3, 5, 6]))
+        pos = None
+        if place_magnet:
+            u = rng.normal(size=3)
+            u[2] = abs(u[2]) + 1.5
+            u /= np.linalg.norm(u)
+            pos = np.array([0.0, 0.0, problem.tube.length + ins]) + rng.uniform(0.06, 0.11) * u
+        q = with_inputs(problem, [t], phi, m, pos, ins, n)
+        f = forward_result(q, model)
+        if f["status"] != "solved" or not f["stable"]:
+            continue
+        if place_magnet and f["magnet_clearance"] < problem.ik.magnet_clearance + 0.002:
+            continue
+        out.append(({"tension": t, "phi": phi, "insertion": ins, "extended_balls": n},
+                    np.asarray(f["tip"]), np.asarray(f["tip_direction"])))
+        if len(out) == count:
+            return out
+    raise AssertionError(f"only {len(out)} usable forward solves out of {4 * count} draws")
+
+
+def _round_trips(problem, model, goals, free):
+    bad = []
+    for k, (inputs, goal, v) in enumerate(goals):
+        r = ik_result(problem, goal, v, model=model, free=free)
+        msg = []
+        if r["status"] != "solved":
+            msg.append(f"status {r['status']} ({r['reason']})")
+        if not (r["position_error"] < POS_TOL and r["direction_error"] < DIR_TOL and r["stable"] is True):
+            msg.append(f"errors {1e3 * r['position_error']:.4f} mm, "
+                       f"{math.degrees(r['direction_error']):.3f} deg, stable {r['stable']}")
+        # the found inputs, applied independently, give the reported tip
+        f = forward_result(with_inputs(problem, r["tendon_tensions"], r["base_rotation"],
+                                       r["magnet"]["direction"], r["magnet"]["position"],
+                                       r["insertion"], r["extended_balls"]), model)
+        if np.linalg.norm(np.asarray(f["tip"]) - goal) > POS_TOL:
+            msg.append("an independent forward solve of the found inputs misses the goal")
+        if not problem.ik.insertion_min - 1e-9 <= r["insertion"] <= problem.ik.insertion_max + 1e-9:
+            msg.append(f"insertion {r['insertion']} outside its bounds")
+        if "magnet-position" in free and not r["magnet_clearance"] >= problem.ik.magnet_clearance - 1e-6:
+            msg.append(f"magnet clearance {r['magnet_clearance']} m")
+        if msg:
+            bad.append(f"goal {k} from {inputs}: " + "; ".join(msg))
+    assert not bad, f"{len(bad)}/{len(goals)} goals not reproduced:\n" + "\n".join(bad)
+
+
+def test_round_trip_insertion_extension_quick(problem):
+    _round_trips(problem, "sequential", goals_with_insertion(problem, "sequential", 2), ALL)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["sequential", "coupled"])
+def test_round_trip_insertion_extension(problem, model):
+    """>= 20 seeded goals per model that need an insertion and another extension."""
+    _round_trips(problem, model, goals_with_insertion(problem, model, 20, seed=SEED + 1), ALL)
+
+
+@pytest.mark.slow
+def test_round_trip_everything_free_with_clearance(problem):
+    """The magnet placed too (near the robot, exact field): clearance held in every result."""
+    p = replace(problem, magnet=replace(problem.magnet, field="exact"),
+                ik=replace(problem.ik, magnet_min_distance=0.04))
+    _round_trips(p, "sequential", goals_with_insertion(p, "sequential", 6, SEED + 2, place_magnet=True),
+                 ALL + ",magnet-position")
+
+
+def test_inputs_not_free_keep_their_values(problem):
+    """With only the tension free the base rotation and magnet stay as in the file."""
+    inputs, goal, v = goals_with_insertion(problem, "sequential", 1, seed=SEED + 3)[0]
+    r = ik_result(problem, goal, v, model="sequential", free="tension", max_starts=1)
+    assert r["base_rotation"] == problem.tube.base_rotation
+    assert r["insertion"] == 0.0 and r["extended_balls"] == problem.chain.extended_balls
+    assert r["magnet"]["direction"] == pytest.approx(list(problem.magnet.direction))
+
+
+# ---------------------------------------------------------------------- command line
+def test_cli_bad_free_and_directions_exit_2(tmp_path):
+    r = run_cli("ik", str(PAPER), "--goal", "0.02", "0", "0.1", "--direction", "1", "0", "0",
+                "--free", "tension,wobble")
+    assert r.returncode == 2 and "unknown input" in r.stderr and "Traceback" not in r.stderr
+    r = run_cli("dexterity", str(PAPER), "--target", "0.025", "0", "0.11", "--directions", "0",
+                "--out", str(tmp_path))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
