@@ -201,13 +201,14 @@ def dexterity(problem: Problem, target, plane: str = "both", directions: int = 2
 
     Examples
     --------
+    Skipped in the doctests: a circle takes minutes (cold IK solves with NLP builds).
+
     >>> import hybrid_casadi as hc
-    >>> p = hc.load_problem("problems/dexterity.toml", {"magnet.field": "exact"})
-    >>> r = hc.dexterity(p, [0.025, 0.0, 0.110], plane="front", directions=1,
-    ...                  free="tension,rotation,magnet-direction,magnet-position,insertion,extension")
-    ...                  # doctest: +SKIP (tens of seconds: cold IK solves)
-    >>> r.summary["front"]["requested"]  # doctest: +SKIP
-    1
+    >>> p = hc.load_problem("problems/dexterity.toml")
+    >>> free = "tension,rotation,magnet-direction,magnet-position,insertion,extension"
+    >>> r = hc.dexterity(p, [0.025, 0.0, 0.110], plane="front", directions=24, free=free)  # doctest: +SKIP
+    >>> r.summary["front"]["requested"], len(r.met("front")) <= 24  # doctest: +SKIP
+    (24, True)
     """
     check_model(model, ("sequential", "coupled"))
     from .dexterity_search import DexterityResult, dexterity_document

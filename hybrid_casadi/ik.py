@@ -206,6 +206,12 @@ class IKModel:
         # the continuation's second stage runs on the warm solver: keep the full iteration limit
         self.nlp = CompiledNLP(var.vector, par.vector, f, g, lbg, ubg, ipopt_options(tol, max_iter),
                                warm_max_iter=None)
+        # the dexterity continuation's small warm steps stop early (PATH_MAX_ITER) and fall
+        # back to a cold-solver continuation; every other warm solve keeps the full limit
+        full_warm = self.nlp.warm_solver
+        opts = dict(self.nlp._warm_options) | {"ipopt.max_iter": PATH_MAX_ITER}
+        self.nlp.warm_solver = ca.nlpsol("solver_warm_path", "ipopt", self.nlp._nlp, opts)
+        self.nlp._uncapped = full_warm
         self.field_at_tip = ca.Function("field_tip", [var.vector, par.vector], [mech.field_at_tip])
         self.tip_function = ca.Function("tip", [var.vector, par.vector], [tip, tip_dir])
         self.last = None
@@ -319,6 +325,10 @@ def closed_form_guess(problem: Problem, goal, goal_dir, prefer: str = "tension")
 
 
 # ---------------------------------------------------------------------- starts
+FOLD_MAX = math.radians(84.0)
+"""About the largest fold of the chain against the tube's tip tangent seen in the mechanics."""
+
+
 def extension_counts(problem: Problem, free: frozenset[str]) -> list[int]:
     """The extended-ball counts the IK may use: the problem's, or with ``extension`` free
     ik.extended_balls_min .. ik.extended_balls_max (at most chain.total_balls)."""
@@ -343,7 +353,9 @@ def rank_extensions(problem: Problem, goal, goal_dir, free: frozenset[str]) -> l
     for k on tendon 0, phi = atan2(q_y, q_x) - theta_t, insertion), its `residual` (m, how far
     the tube tip misses q) and its `fold` (rad, the angle between the tube's tip tangent
     and v that the magnet must bend the chain through). Sorted by residual (in 1 mm steps),
-    then fold."""
+    then whether the fold exceeds `FOLD_MAX`, then the count closest to the problem's
+    chain.extended_balls (the operator's nominal extension: one or two balls out are hard to
+    hold stably, see docs/dexterity.md), then the fold."""
     from scipy.optimize import brentq
 
     from .closedform.workspace import k_max
@@ -379,7 +391,9 @@ def rank_extensions(problem: Problem, goal, goal_dir, free: frozenset[str]) -> l
                     "tensions": [tension] + [0.0] * (nt - 1), "phi": psi - rb.theta_t,
                     "tube_tip": (rb.base + np.array([r * math.cos(psi), r * math.sin(psi), axial + ins])
                                  if r > 0 else rb.base + np.array([0, 0, L + ins])).tolist()})
-    out.sort(key=lambda c: (round(c["residual"] * 1e3), c["fold"]))
+    n0 = problem.chain.extended_balls
+    out.sort(key=lambda c: (round(c["residual"] * 1e3), c["fold"] > FOLD_MAX,
+                            abs(c["extended_balls"] - n0), c["fold"]))
     return out
 
 
@@ -435,7 +449,8 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
     if from_rep is not None:
         rep = _direction_path(ikm, p, lbx, ubx, from_rep, from_dir, goal_dir)
     elif warm and ikm.last is not None:
-        rep = ikm.nlp.solve(ikm.last.x, p, lbx, ubx, lam_g0=ikm.last.lam_g, lam_x0=ikm.last.lam_x)
+        rep = ikm.nlp.solve(ikm.last.x, p, lbx, ubx, lam_g0=ikm.last.lam_g, lam_x0=ikm.last.lam_x,
+                            capped=False)
     if from_rep is None and (rep is None or not rep.success):  # cold, or a failed warm start
         if initial is not None:
             values = dict(initial)
@@ -474,10 +489,12 @@ def _continuation(ikm: IKModel, p, lbx, ubx, x0, warm=None):
         if rep is None:
             rep = ikm.nlp.solve(x0, pk, lbx, ubx)
         else:
-            rep = ikm.nlp.solve(rep.x, pk, lbx, ubx, lam_g0=rep.lam_g, lam_x0=rep.lam_x)
+            rep = ikm.nlp.solve(rep.x, pk, lbx, ubx, lam_g0=rep.lam_g, lam_x0=rep.lam_x, capped=False)
     return rep
 
 
+PATH_MAX_ITER = 40
+"""Iteration cap of one warm step of `_direction_path` before its fallback."""
 PATH_STEP = math.radians(5.0)
 """Largest change of the goal direction per warm step of `_direction_path`."""
 
@@ -485,7 +502,9 @@ PATH_STEP = math.radians(5.0)
 def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir):
     """Warm continuation from a neighbouring solution: the goal direction is turned from
     `from_dir` to `goal_dir` in steps of at most `PATH_STEP` (great-circle), each a warm
-    IPOPT solve at the real objective scales from the previous primal-dual point."""
+    IPOPT solve at the real objective scales from the previous primal-dual point (at most
+    `PATH_MAX_ITER` iterations; a step that fails is redone by `_continuation` from the
+    last point reached)."""
     i = ikm.par.slice("ik_goal_direction").start
     a = np.asarray(goal_dir, float) if from_dir is None else np.asarray(from_dir, float)
     b = np.asarray(goal_dir, float)
@@ -498,9 +517,12 @@ def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir):
             u = b
         pk = np.array(p, dtype=float)
         pk[i:i + 3] = u / np.linalg.norm(u)
-        rep = ikm.nlp.solve(rep.x, pk, lbx, ubx, lam_g0=rep.lam_g, lam_x0=rep.lam_x)
-        if not rep.success:
-            break
+        new = ikm.nlp.solve(rep.x, pk, lbx, ubx, lam_g0=rep.lam_g, lam_x0=rep.lam_x)  # capped
+        if not new.success:  # the soft-then-stiff continuation from the last point reached
+            new = _continuation(ikm, pk, lbx, ubx, rep.x)
+            if not new.success:
+                return new
+        rep = new
     return rep
 
 

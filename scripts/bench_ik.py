@@ -115,17 +115,17 @@ def bench(problem, model, n_goals, n_path, seed):
     print(f"  goal >= 20 warm solves/s: {'met' if rate >= 20 else 'NOT met'} ({rate:.1f})")
 
 
-def bench_circle(model: str, K: int) -> None:
+def bench_circle(model: str, K: int, field: str = "exact") -> None:
     from hybrid_casadi import dexterity_search as ds
     from hybrid_casadi import ik as ikmod
 
-    problem = load_problem(ROOT / "problems" / "dexterity.toml")
+    problem = load_problem(ROOT / "problems" / "dexterity.toml", [f'magnet.field="{field}"'])
     free = ikmod.parse_free("tension,rotation,magnet-direction,magnet-position,insertion,extension")
     goal = np.array([0.025, 0.0, 0.110])
     t0 = time.perf_counter()
     out, _ = ds.solve_direction(problem, goal, ds.direction_of("front", 0.0), model, free, max_cold=3)
     cold = time.perf_counter() - t0
-    print(f"{model}: circle of {K} front-view directions at {goal.tolist()} m")
+    print(f"{model}, {field} field: circle of {K} front-view directions at {goal.tolist()} m")
     print(f"  cold (first direction, with NLP builds): {cold:.1f} s, {out['status']}, start {out['start']}")
     if out["status"] != "solved":
         return
@@ -162,10 +162,11 @@ def main(argv=None):
     ap.add_argument("--path", type=int, default=30)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--circle", type=int, default=0, metavar="K", help="benchmark the dexterity continuation")
+    ap.add_argument("--field", default="exact", choices=("exact", "dipole"), help="with --circle")
     args = ap.parse_args(argv)
     if args.circle:
         for model in [m.strip() for m in args.models.split(",") if m.strip()]:
-            bench_circle(model, args.circle)
+            bench_circle(model, args.circle, args.field)
         return
     problem = load_problem(args.problem)
     problem = replace(problem, solver=replace(problem.solver, nodes=20))
