@@ -28,6 +28,7 @@ where its family ends (`family_end`): the outcome of the continuation step that 
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import replace
@@ -41,6 +42,7 @@ from .solve import ipopt_print_level
 from .validation import ProblemError
 
 PLANES = ("front", "side")
+LOG = logging.getLogger(__name__)
 
 
 def direction_of(plane: str, angle: float) -> np.ndarray:
@@ -225,6 +227,9 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         if out is not None and _better(out, best[k]):
             out["angle"] = angles[k]
             best[k] = out
+        if out is not None:
+            LOG.info("%s %s %.1f deg: %s (%s, %.1f s)", model, plane, math.degrees(angles[k]), out["status"],
+                     out.get("start"), dt)
 
     def solved(k):
         return best[k] is not None and best[k]["status"] == "solved"
@@ -243,7 +248,7 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         for k in range(K):
             t0 = time.perf_counter()
             out, st = solve_direction(problem, goal, vs[k], model, free, neighbours=neighbour(k - 1),
-                                      max_cold=max_cold)
+                                      max_cold=max(1, max_cold))
             record(k, out, st, time.perf_counter() - t0)
         for _ in range(2):  # sweeps the other way (and again if the mirrors found more)
             changed = False

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import time
 from pathlib import Path
@@ -56,6 +57,7 @@ def main(argv=None) -> None:
     ap.add_argument("--tag", default="", help="suffix of the summary file (docs/dexterity_summary<TAG>.md)")
     ap.add_argument("--out", default=str(ROOT / "out" / "dexterity"))
     args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")  # progress on stderr
     problem = hc.load_problem(args.problem)
     rows = ["| model | free inputs | front | side | seconds |", "|---|---|---|---|---|"]
     for model in [m.strip() for m in args.models.split(",") if m.strip()]:

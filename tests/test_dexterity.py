@@ -213,3 +213,30 @@ def test_cli_bad_free_and_directions_exit_2(tmp_path):
     r = run_cli("dexterity", str(PAPER), "--target", "0.025", "0", "0.11", "--directions", "0",
                 "--out", str(tmp_path))
     assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+@pytest.mark.slow
+def test_cli_dexterity_writes_json_and_plot(tmp_path):
+    """One front-view direction with every input free (problems/dexterity.toml, exact field):
+    the JSON has the contract's keys, and a solved entry holds the clearance on its re-solve."""
+    import json
+
+    plot = tmp_path / "dex.png"
+    r = run_cli("dexterity", str(PROBLEMS / "dexterity.toml"), "--target", "0.025", "0", "0.110",
+                "--plane", "front", "--directions", "1", "--out", str(tmp_path), "--plot", str(plot),
+                "--free", "tension,rotation,magnet-direction,magnet-position,insertion,extension",
+                timeout=1200)
+    assert r.returncode in (0, 3), r.stderr[-2000:]
+    doc = json.loads((tmp_path / "dexterity.json").read_text())
+    assert plot.stat().st_size > 0
+    for key in ("target", "model", "free", "field", "problem", "directions", "summary"):
+        assert key in doc
+    (e,) = doc["directions"]
+    for key in ("plane", "angle", "direction", "status", "tendon_tensions", "base_rotation", "insertion",
+                "extended_balls", "magnet", "tip", "tip_direction", "position_error", "direction_error",
+                "stable", "family", "balls", "dipoles"):
+        assert key in e, key
+    assert doc["summary"]["front"]["requested"] == 1
+    if e["status"] == "solved":
+        assert e["magnet_clearance"] >= 0.005 - 1e-6
+        assert e["position_error"] < POS_TOL and e["direction_error"] < DIR_TOL and e["stable"]
