@@ -17,6 +17,7 @@ its process-wide options where the process starts.
 from .api import (
                   MODELS,
                   calibrate,
+                  dexterity,
                   export_html,
                   export_vtk,
                   forward,
@@ -34,7 +35,7 @@ from .results import ForwardResult, IKResult, Result, WorkspaceResult
 from .validation import ProblemError
 
 __all__ = ["MODELS", "MU0", "Chain", "Environment", "ForwardResult", "IKResult", "Magnet", "PointLoad",
-           "Problem", "ProblemError", "Result", "Tendon", "Tube", "WorkspaceResult", "calibrate", "export_html",
-           "export_vtk", "forward", "inverse", "jacobian", "load_problem", "propagate_uncertainty", "sweep",
-           "to_document", "validate_problem", "with_values", "workspace"]
+           "Problem", "ProblemError", "Result", "Tendon", "Tube", "WorkspaceResult", "calibrate", "dexterity",
+           "export_html", "export_vtk", "forward", "inverse", "jacobian", "load_problem", "propagate_uncertainty",
+           "sweep", "to_document", "validate_problem", "with_values", "workspace"]
 __version__ = "0.1.0"

@@ -24,6 +24,9 @@ def register(sub) -> None:
                    help="approach direction of the last chain link (any length, normalised)")
     k.add_argument("--place-magnet", action="store_true",
                    help="also choose the magnet position (within the [ik] region of the file)")
+    k.add_argument("--free", default=None, metavar="NAMES",
+                   help="inputs to solve for, comma-separated: tension, rotation, magnet-direction (the "
+                        "default set), magnet-position, insertion, extension")
 
 
 def units_hint(problem, goal) -> str | None:
@@ -46,7 +49,8 @@ def run(args) -> int:
     hint = units_hint(problem, args.goal)
     if hint:
         LOGGER.warning(hint)
-    result = api.inverse(problem, args.goal, args.direction, model=args.model, place_magnet=args.place_magnet)
+    result = api.inverse(problem, args.goal, args.direction, model=args.model, place_magnet=args.place_magnet,
+                         free=args.free)
     if hint and result.status != "solved":
         result.data["warnings"] = [*(result.data.get("warnings") or []), hint]
     emit(result, args.json, lambda r: summarize_ik(r, placed=args.place_magnet))
