@@ -203,15 +203,12 @@ class IKModel:
         lbg = np.zeros(g.numel())
         ubg = np.concatenate([np.zeros(geq.numel()), np.full(gin.numel(), np.inf)])
         self.var, self.par = var, par
-        # the continuation's second stage runs on the warm solver: keep the full iteration limit
+        # the dexterity continuation's small warm steps stop early (PATH_MAX_ITER, the capped
+        # warm solver) and fall back to a cold-solver continuation; every other warm solve
+        # (the continuation's second stage, a warm start from the last goal) passes
+        # capped=False and keeps the full limit
         self.nlp = CompiledNLP(var.vector, par.vector, f, g, lbg, ubg, ipopt_options(tol, max_iter),
-                               warm_max_iter=None)
-        # the dexterity continuation's small warm steps stop early (PATH_MAX_ITER) and fall
-        # back to a cold-solver continuation; every other warm solve keeps the full limit
-        full_warm = self.nlp.warm_solver
-        opts = dict(self.nlp._warm_options) | {"ipopt.max_iter": PATH_MAX_ITER}
-        self.nlp.warm_solver = ca.nlpsol("solver_warm_path", "ipopt", self.nlp._nlp, opts)
-        self.nlp._uncapped = full_warm
+                               warm_max_iter=PATH_MAX_ITER)
         self.field_at_tip = ca.Function("field_tip", [var.vector, par.vector], [mech.field_at_tip])
         self.tip_function = ca.Function("tip", [var.vector, par.vector], [tip, tip_dir])
         self.last = None

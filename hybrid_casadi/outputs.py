@@ -179,7 +179,7 @@ IK_KEYS = (
     "model", "status", "reason", "goal", "direction", "tendon_tensions", "base_rotation",
     "field_direction", "magnet", "chain_length", "extended_balls_equivalent", "bending_angle",
     "tip", "tip_direction", "position_error", "direction_error", "stable", "forward", "closest",
-    "attempts", "warnings", "solver", "units",
+    "attempts", "warnings", "solver", "units", "insertion", "extended_balls", "magnet_clearance", "family",
 )
 """Top-level keys of every `ik` object (closed form and mechanics; ``null`` where a model has
 no such thing)."""
@@ -198,6 +198,8 @@ IK_UNITS = {
     "solver.build_seconds": "s", "solver.solve_seconds": "s",
     "solver.max_violation": "1 (scaled residual)", "solver.objective": "1 (scaled)",
     "forward": "see the forward object's own units",
+    "insertion": "m", "extended_balls": "1", "magnet_clearance": "m",
+    "family": "chain_up / chain_down (docs/dexterity.md)",
 }
 """Unit of every numeric key of an `ik` object, by dotted path."""
 
