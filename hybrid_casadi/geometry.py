@@ -21,6 +21,7 @@ import numpy as np
 # spheres of radius R a distance delta apart leave a dip of delta^2 / (8 R) between them
 # (0.05 R: 3e-4 R, under 1 micrometre for the paper's 6 mm tube).
 TUBE_SPACING = 0.05
+MAX_POINTS_PER_INTERVAL = 10_000  # a failed, diverged solve can have km-long intervals
 
 
 def signed_distance_cylinder(points, centre, axis, radius: float, length: float) -> np.ndarray:
@@ -86,7 +87,7 @@ def hermite_centreline(s, positions, tangents, spacing: float) -> tuple[np.ndarr
     pts, ss = [P[:1]], [s[:1]]
     for j in range(len(s) - 1):
         chord = float(np.linalg.norm(P[j + 1] - P[j]))
-        m = max(1, math.ceil(chord / spacing))
+        m = max(1, min(math.ceil(chord / spacing), MAX_POINTS_PER_INTERVAL))  # a diverged solve: bounded
         u = np.linspace(0.0, 1.0, m + 1)[1:, None]
         h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
         h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
