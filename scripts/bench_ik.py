@@ -141,10 +141,10 @@ def bench_circle(model: str, K: int, field: str = "exact") -> None:
         t3 = time.perf_counter()
         t_nlp.append(t2 - t1)
         t_rt.append(t3 - t2)
-        if r["status"] != "solved":
-            print(f"  step {k}: {r['status']} ({r['reason']}); the continuation stops")
-            break
-        ok += 1
+        print(f"  step {k}: {r['status']}, NLP {t2 - t1:.2f} s, iterations {rep.iterations}", flush=True)
+        if r["status"] != "solved" and not (r["forward"] or {}).get("stable"):
+            continue  # the next step starts from the last stable pose
+        ok += r["status"] == "solved"
         r["_rep"] = rep
         prev, v_prev = r, v
     if t_nlp:
