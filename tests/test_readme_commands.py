@@ -4,8 +4,10 @@ The README's ```bash blocks are extracted; each ``hybrid-casadi ...`` or ``pytho
 command (``&&`` chains split; ``pip`` and ``pytest`` lines skipped: they install and test the
 package itself) is run in a temporary copy of ``problems/``, ``data/`` and ``scripts/`` with
 this checkout on PYTHONPATH (``hybrid-casadi`` becomes ``python -m hybrid_casadi``). A command
-with a placeholder (``X Y Z``, ``VX VY VZ``) is skipped. The 24-case batch commands are
-marked slow; everything else runs in the quick suite.
+with a placeholder (``X Y Z``, ``VX VY VZ``) is skipped, and so is one the README itself marks
+``# long run`` (minutes of IK solves: the dexterity demonstration; its parts are tested in
+tests/test_dexterity.py and tests/test_ik.py). The batch, calibration and mechanics-workspace
+commands are marked slow; everything else runs in the quick suite.
 """
 
 from __future__ import annotations
@@ -21,7 +23,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PLACEHOLDERS = {"X", "Y", "Z", "VX", "VY", "VZ", "FILE", "DIR", "PROBLEM", "BATCH", "K", "N", "R", "tcp://SCHEDULER:8786"}
+LONG_RUN = "# long run"
+PLACEHOLDERS = {"X", "Y", "Z", "VX", "VY", "VZ", "FILE", "DIR", "PROBLEM", "BATCH", "K", "N", "R",
+                "tcp://SCHEDULER:8786"}
 
 
 def readme_commands() -> list[str]:
@@ -57,6 +61,8 @@ def test_readme_command_runs(cmd, tmp_path):
     argv = shlex.split(cmd, comments=True)  # a trailing "# ..." is a comment
     if PLACEHOLDERS & set(argv):
         pytest.skip("placeholder arguments")
+    if LONG_RUN in cmd:
+        pytest.skip("the README marks it a long run (minutes of IK solves)")
     for sub in ("problems", "data", "scripts"):
         shutil.copytree(ROOT / sub, tmp_path / sub)
     if argv[0] == "hybrid-casadi":
