@@ -493,16 +493,8 @@ def _solve_on_grid(problem: Problem, model: str, starts: int | None, warm: bool,
             fm.judge(rep, p)
             fm.last = rep
             return fm, rep, p, nodes_s
-    p_tube = tube_fm.parameters(problem, nodes_s)
     # 1. the tube alone (warm from its last solution when asked, else constant strain)
-    tube_rep = None
-    if warm and tube_fm.last is not None and tube_fm.last.success:
-        tube_rep = tube_fm.nlp.solve(tube_fm.last.x, p_tube, lam_g0=tube_fm.last.lam_g,
-                                     lam_x0=tube_fm.last.lam_x)
-    if tube_rep is None or not tube_rep.success:
-        x0 = tube_fm.var.pack(constant_strain_guess(problem, nodes_s))
-        tube_rep = tube_fm.nlp.solve(x0, p_tube)
-    tube_fm.last = tube_rep
+    tube_rep, p_tube = _solve_tube_alone(problem, tube_fm, nodes_s, warm)
     has_moments = any(structure.tube.load_moments)
     if model_eff == "tube":
         rep = tube_rep
@@ -552,12 +544,10 @@ def _solve_on_grid(problem: Problem, model: str, starts: int | None, warm: bool,
     return fm, best, p, nodes_s
 
 
-def _solve_sequential(problem: Problem, fm: ForwardModel, tube_fm: ForwardModel, nodes_s, starts, warm: bool,
-                      seed: int) -> tuple[ForwardModel, SolveReport, np.ndarray, np.ndarray]:
-    """The sequential model without its one NLP: the tube alone, then the chain's minimum on
-    that tube (`ForwardModel.sequential_report`, exact for this model). A start whose chain
-    solve fails or folds the chain is solved as before (`_solve_on_grid`'s one NLP, from the
-    pre-solved and from the plain start)."""
+def _solve_tube_alone(problem: Problem, tube_fm: ForwardModel, nodes_s, warm: bool) -> tuple[SolveReport, np.ndarray]:
+    """The tube alone on the grid: warm from its last solution when asked (and that succeeded),
+    else (or when the warm start fails) from the constant-strain guess. Returns the report and
+    the parameter vector; the report becomes ``tube_fm.last``."""
     p_tube = tube_fm.parameters(problem, nodes_s)
     tube_rep = None
     if warm and tube_fm.last is not None and tube_fm.last.success:
@@ -567,6 +557,16 @@ def _solve_sequential(problem: Problem, fm: ForwardModel, tube_fm: ForwardModel,
         x0 = tube_fm.var.pack(constant_strain_guess(problem, nodes_s))
         tube_rep = tube_fm.nlp.solve(x0, p_tube)
     tube_fm.last = tube_rep
+    return tube_rep, p_tube
+
+
+def _solve_sequential(problem: Problem, fm: ForwardModel, tube_fm: ForwardModel, nodes_s, starts, warm: bool,
+                      seed: int) -> tuple[ForwardModel, SolveReport, np.ndarray, np.ndarray]:
+    """The sequential model without its one NLP: the tube alone, then the chain's minimum on
+    that tube (`ForwardModel.sequential_report`, exact for this model). A start whose chain
+    solve fails or folds the chain is solved as before (`_solve_on_grid`'s one NLP, from the
+    pre-solved and from the plain start)."""
+    tube_rep, p_tube = _solve_tube_alone(problem, tube_fm, nodes_s, warm)
     p = fm.parameters(problem, nodes_s)
     tube_values = tube_fm.var.unpack(tube_rep.x)
     x_tube = fm.var.pack(tube_values)
