@@ -11,6 +11,7 @@ random inputs that include an insertion and an extension other than the file's).
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import replace
 
 import numpy as np
@@ -180,7 +181,14 @@ def test_round_trip_insertion_extension_quick(problem):
     _round_trips(problem, "sequential", goals_with_insertion(problem, "sequential", 2), ALL)
 
 
+LONG = pytest.mark.skipif(not os.environ.get("HYBRID_CASADI_LONG_TESTS"),
+                          reason="long validation (tens of minutes of IK solves): set HYBRID_CASADI_LONG_TESTS=1")
+"""The full-size validations of the dexterity issue: too long for the default suite (8 min
+budget), run on request (`HYBRID_CASADI_LONG_TESTS=1 python -m pytest tests/test_dexterity.py`)."""
+
+
 @pytest.mark.slow
+@LONG
 @pytest.mark.parametrize("model", ["sequential", "coupled"])
 def test_round_trip_insertion_extension(problem, model):
     """>= 20 seeded goals per model that need an insertion and another extension."""
@@ -188,6 +196,7 @@ def test_round_trip_insertion_extension(problem, model):
 
 
 @pytest.mark.slow
+@LONG
 def test_round_trip_everything_free_with_clearance(problem):
     """The magnet placed too (near the robot, exact field): clearance held in every result."""
     p = replace(problem, magnet=replace(problem.magnet, field="exact"),
