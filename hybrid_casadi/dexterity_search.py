@@ -411,8 +411,8 @@ def plot_dexterity(doc: dict, path) -> None:
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
     fig.suptitle(f"Dexterity at the target {np.round(g, 1).tolist()} mm (gold star): arrows = requested "
-                 "approach directions (green: met within 0.1 mm / 0.5 deg, stable); squares = magnet "
-                 "centres with their dipoles; colour = requested angle", fontsize=9)
+                 "approach directions\n(green: met within 0.1 mm / 0.5 deg, stable; black ticks: reached); "
+                 "squares = magnet centres with their dipoles; colour = requested angle", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
