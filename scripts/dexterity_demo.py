@@ -9,7 +9,7 @@ along +z (insertion about 0) and along -z (about 25 mm), within ik.insertion 0 .
 For each model, every input free (the demonstration), then the reduced sets (no insertion;
 no extension; magnet fixed at its file position) with `--reduced-directions` directions
 per plane. Writes out/dexterity/<model>_<set>/dexterity.json, docs/dexterity_<model>.png
-(every input free) and docs/dexterity_summary.md (the counts).
+(every input free) and docs/dexterity_summary_<model>.md (the counts).
 
     python scripts/dexterity_demo.py [--models sequential,coupled] [--directions 24]
                                      [--reduced-directions 8] [--sets all,...] [--max-cold 2] [--tag T]
