@@ -163,7 +163,7 @@ class DaskEngine(Engine):
                 with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
                     self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1,
                                                 processes=True, host="127.0.0.1",
-                                                dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+                                                dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL)
                 self.client = Client(self.cluster, timeout=timeout)
                 self.name = "local"
             else:
