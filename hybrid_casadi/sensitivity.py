@@ -40,6 +40,7 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from .params import MU0, Problem, cylinder_volume, sphere_volume
 from .stability import to_scipy
@@ -361,13 +362,179 @@ def kkt_sensitivity(fm, x, p, lam_g, dp_dw: np.ndarray) -> tuple[np.ndarray, lis
     return (sol[:fn.nx], [labels[i - start] for i in strict], [labels[i - start] for i in weak])
 
 
-def sensitivity_at(problem: Problem, fm, x, p, lam_g, names: list[str]) -> Sensitivity:
-    """The output Jacobian at a solved point of ``fm`` (low level: no solve)."""
-    fn = _functions(fm)
+# ---------------------------------------------------------------------- sequential: tube, then chain
+class _Buffered:
+    """A CasADi Function evaluated in place: numpy inputs, its sparse outputs' nonzeros written
+    into preallocated numpy buffers (`Function.buffer`), returned as scipy CSC matrices on
+    their fixed sparsity patterns (built once)."""
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self.patterns = []
+        for i in range(fn.n_out()):
+            s = fn.sparsity_out(i)
+            colind, row = s.get_ccs()
+            self.patterns.append((np.asarray(row, np.int32), np.asarray(colind, np.int32), s.shape))
+        self.buf, self.eval = fn.buffer()
+        for i, a in enumerate(self.args):
+            self.buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self.buf.set_res(i, memoryview(r))
+
+    def __call__(self, *args) -> list[sp.csc_matrix]:
+        for buf, a in zip(self.args, args, strict=True):
+            buf[:] = a
+        self.eval()
+        return [sp.csc_matrix((r.copy(), row, col), shape=shape)
+                for r, (row, col, shape) in zip(self.res, self.patterns, strict=True)]
+
+
+class _SequentialFunctions:
+    """The two KKT systems of the sequential model (built once per ForwardModel).
+
+    The tube alone (``statics.get_model(HybridStructure(tube, "tube"))``: its variables y are
+    the first block of the sequential variables, its parameters the first block of p):
+    F_t(y, mu; p_t) = [grad_y (U_t / E_ref + mu^T c) ; c] = 0, K_t = dF_t/d(y, mu) (banded,
+    the full symmetric matrix), R_t = dF_t/dp_t. The chain on the fixed tube (the small NLP
+    of `ForwardModel.chain_solve`): F_c(z, lambda; p, y) = [grad_z (U_c / E_ref + lambda^T
+    g_c) ; g_c] with K_c = dF_c/d(z, lambda) and R_c = dF_c/d(p, y) (the chain's rows g_c:
+    the equality and inequality rows of the one NLP).
+    """
+
+    def __init__(self, fm):
+        from .nlp import HybridStructure
+        from .statics import get_model
+
+        self.tfm = tfm = get_model(HybridStructure(fm.structure.tube, "tube"), *fm.key[1:])
+        ny, npt = tfm.var.size, tfm.par.size
+        for name, (start, n) in tfm.var.blocks.items():  # the shared layout the split relies on
+            if fm.var.blocks.get(name) != (start, n):  # pragma: no cover - a layout change
+                raise RuntimeError(f"sensitivity: tube block {name} differs between the models")
+        if any(fm.par.blocks.get(n) != b for n, b in tfm.par.blocks.items()):  # pragma: no cover
+            raise RuntimeError("sensitivity: the tube parameters differ between the models")
+        self.ny, self.np_tube = ny, npt
+        self.n_c = tfm.g_sym.numel()
+        self.lam_slice = fm.var.slice("tube_lam")
+        yt, pt = tfm.x_sym, tfm.p_sym
+        mu = ca.SX.sym("mu", self.n_c)
+        ft = ca.vertcat(ca.gradient(tfm.f_sym + ca.dot(mu, tfm.g_sym), yt), tfm.g_sym)
+        self.tube = _Buffered(ca.Function("tube_kkt", [yt, pt, mu],
+                                          [ca.jacobian(ft, ca.vertcat(yt, mu)), ca.jacobian(ft, pt)]))
+        # K_t is banded along the tube once its unknowns are ordered interval by interval: a
+        # reverse Cuthill-McKee order of its (symmetric) pattern, found once; the nonzeros are
+        # then gathered straight into the permuted CSC arrays (`tube_matrix`)
+        row, col, shape = self.tube.patterns[0]
+        pattern = sp.csc_matrix((np.arange(1.0, row.size + 1), row, col), shape=shape)
+        self.perm = reverse_cuthill_mckee(pattern.tocsr(), symmetric_mode=True)
+        permuted = pattern[self.perm][:, self.perm].tocsc()
+        permuted.sort_indices()
+        self.k_gather = permuted.data.astype(np.int64) - 1
+        self.k_indices, self.k_indptr = permuted.indices.copy(), permuted.indptr.copy()
+        xs = fm.x_sym
+        z_names = [n for n in ("dipoles", "ext_P", "xi") if n in fm.var.blocks]
+        self.z_idx = np.concatenate([np.arange(fm.var.size)[fm.var.slice(n)] for n in z_names])
+        z = ca.vertcat(*[xs[int(i)] for i in self.z_idx])
+        y = xs[:ny]
+        rows = ca.vertcat(fm.g_sym[fm.eq_rows], fm.g_sym[fm.ineq_rows])
+        self.n_eq = fm.eq_rows.stop - fm.eq_rows.start
+        self.nz = z.numel()
+        lam = ca.SX.sym("lam", rows.numel())
+        fc = ca.vertcat(ca.gradient(fm.f_sym + ca.dot(lam, rows), z), rows)
+        # the chain's energy and rows do not involve the tube's multipliers (tube_lam)
+        self.chain = _Buffered(ca.Function("chain_kkt", [xs, fm.p_sym, lam],
+                                           [ca.densify(ca.jacobian(fc, ca.vertcat(z, lam))),
+                                            ca.jacobian(fc, fm.p_sym), ca.jacobian(fc, y), rows]))
+        y_out = _output_expr(fm)
+        self.out = _Buffered(ca.Function("out_d", [xs, fm.p_sym], [y_out, ca.jacobian(y_out, xs),
+                                                                   ca.jacobian(y_out, fm.p_sym)]))
+
+
+_SEQUENTIAL: dict = {}
+
+
+def _sequential_functions(fm) -> _SequentialFunctions:
+    entry = _SEQUENTIAL.get(id(fm))
+    if entry is None or entry[0] is not fm:
+        entry = _SEQUENTIAL[id(fm)] = (fm, _SequentialFunctions(fm))
+    return entry[1]
+
+
+def sequential_sensitivity(fm, x, p, lam_g, dp_dw: np.ndarray) -> tuple[np.ndarray, list, list]:
+    """dx/dw of the sequential model in two steps (the model's own structure, nlp.py):
+
+    1. the tube alone, d(y, mu)/dw = -K_t^{-1} R_t dp_t/dw (its own KKT matrix, sparse LU),
+       with mu the tube's multipliers (the sequential NLP's ``tube_lam``);
+    2. the chain on that tube, d(z, lambda_A)/dw = -K_c^{-1} (R_c,p dp/dw + R_c,y dy/dw) (a
+       small dense KKT over the chain variables and the equality / strictly active rows).
+
+    Equal to `kkt_sensitivity` on the one sequential NLP (whose tube rows are square in the
+    tube variables and multipliers: they fix dy and dmu alone) and faster: two small systems
+    instead of one of both sizes. Returns (dx/dw, strictly active labels, weakly active labels).
+    """
+    fn = _sequential_functions(fm)
+    x, p, lam_g = (np.asarray(a, float).ravel() for a in (x, p, lam_g))
+    nw = dp_dw.shape[1]
+    dx = np.zeros((x.size, nw))
+    # 1. the tube alone
+    y, mu = x[:fn.ny], x[fn.lam_slice]
+    K_t, R_t = fn.tube(y, p[:fn.np_tube], mu)
+    rhs = -(R_t @ dp_dw[:fn.np_tube])
+    perm = fn.perm
+    K_p = sp.csc_matrix((K_t.data[fn.k_gather], fn.k_indices, fn.k_indptr), shape=K_t.shape)
+    try:  # banded: no fill-reducing column order needed (partial pivoting stays in the band)
+        sol_p = spla.splu(K_p, permc_spec="NATURAL").solve(rhs[perm])
+        sol = np.empty_like(sol_p)
+        sol[perm] = sol_p
+    except RuntimeError:
+        try:
+            sol = spla.splu(K_t).solve(rhs)
+        except RuntimeError as exc:
+            raise ProblemError(f"jacobian: the tube's KKT matrix is singular at this equilibrium ({exc})") from None
+    dy = sol[:fn.ny]
+    dx[:fn.ny] = dy
+    dx[fn.lam_slice] = sol[fn.ny:]
+    # 2. the chain on the fixed tube
+    lam = np.concatenate([lam_g[fm.eq_rows], lam_g[fm.ineq_rows]])
+    K_c, R_p, R_y, g = fn.chain(x, p, lam)
+    g = g.toarray().ravel()
+    ineq = np.arange(fn.n_eq, g.size)
+    on = ineq[g[ineq] < ACTIVE_G]
+    strict = on[np.abs(lam[on]) > ACTIVE_LAMBDA]
+    weak = np.setdiff1d(on, strict)
+    keep = np.concatenate([np.arange(fn.nz + fn.n_eq), fn.nz + strict]).astype(int)
+    K = K_c.toarray()[np.ix_(keep, keep)]
+    R = (R_p @ dp_dw + R_y @ dy)[keep]
+    try:
+        sol_c = np.linalg.solve(K, -R)
+    except np.linalg.LinAlgError:
+        raise ProblemError("jacobian: the chain's KKT matrix is singular at this equilibrium") from None
+    if not (np.all(np.isfinite(sol)) and np.all(np.isfinite(sol_c))):
+        raise ProblemError("jacobian: the KKT matrix is singular at this equilibrium")
+    dx[fn.z_idx] = sol_c[:fn.nz]
+    labels = fm.mech.ineq_labels
+    return dx, [labels[i - fn.n_eq] for i in strict], [labels[i - fn.n_eq] for i in weak]
+
+
+def sensitivity_at(problem: Problem, fm, x, p, lam_g, names: list[str], one_nlp: bool = False) -> Sensitivity:
+    """The output Jacobian at a solved point of ``fm`` (low level: no solve).
+
+    The sequential model goes through `sequential_sensitivity` (the tube alone, then the
+    chain); ``one_nlp=True`` takes `kkt_sensitivity` on its one NLP instead (the reference
+    the tests compare against: equal to round-off).
+    """
     D = parameter_derivative(problem, fm, names)
-    dx, strict, weak = kkt_sensitivity(fm, x, p, lam_g, D)
-    y, yx, yp = fn.out(x, p)
-    J = to_scipy(yx) @ dx + to_scipy(yp) @ D
+    if fm.structure.model == "sequential" and not one_nlp:
+        dx, strict, weak = sequential_sensitivity(fm, x, p, lam_g, D)
+        y, yx, yp = _sequential_functions(fm).out(x, p)
+        y = y.toarray()
+    else:
+        fn = _functions(fm)
+        dx, strict, weak = kkt_sensitivity(fm, x, p, lam_g, D)
+        y, yx, yp = fn.out(x, p)
+        yx, yp = to_scipy(yx), to_scipy(yp)
+    J = yx @ dx + yp @ D
     return Sensitivity(output_names(fm), [f"{n} [{unit_of(problem, n)}]" for n in names], np.asarray(J),
                        np.asarray(y).ravel(), strict, weak, D, dx)
 

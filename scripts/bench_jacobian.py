@@ -1,5 +1,7 @@
 """Seconds per Jacobian (all columns, KKT sensitivity) against central finite differences of
-warm forward solves, in the same run, both models (issue 13).
+warm forward solves, in the same run, both models (issue 13). The sequential model's Jacobian
+is timed both ways: the tube alone then the chain (`sensitivity.sequential_sensitivity`, the
+default) and the KKT matrix of its one NLP (``one_nlp=True``, the former path).
 
     PYTHONPATH=. python scripts/bench_jacobian.py [--repeat 5]
 """
@@ -25,7 +27,7 @@ ALL = ("tension,tube.base_rotation,insertion,magnet.position,magnet.direction,tu
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=20)
     args = ap.parse_args()
     prob = hc.load_problem("problems/paper.toml", {"tube.tendons.0.tension": 3.924})
     names = S.expand_names(prob, ALL)
@@ -39,6 +41,15 @@ def main() -> None:
         for _ in range(args.repeat):
             sens = S.sensitivity_at(prob, fm, rep.x, p, rep.lam_g, names)
         kkt = (time.perf_counter() - t0) / args.repeat
+        if model == "sequential":
+            S.sensitivity_at(prob, fm, rep.x, p, rep.lam_g, names, one_nlp=True)
+            t0 = time.perf_counter()
+            for _ in range(args.repeat):
+                one = S.sensitivity_at(prob, fm, rep.x, p, rep.lam_g, names, one_nlp=True)
+            t_one = (time.perf_counter() - t0) / args.repeat
+            diff = np.abs(one.matrix - sens.matrix).max() / np.abs(one.matrix).max()
+            print(f"{model:10s}: one-NLP KKT Jacobian (former path) {t_one * 1e3:.1f} ms; tube then chain "
+                  f"{kkt * 1e3:.2f} ms ({t_one / kkt:.1f}x faster), largest difference {diff:.1e} relative")
         t0 = time.perf_counter()
         fd = np.zeros_like(sens.matrix)
         for j, n in enumerate(names):
@@ -53,7 +64,7 @@ def main() -> None:
             fd[:, j] = (ys[0] - ys[1]) / (2 * h)
         t_fd = time.perf_counter() - t0
         err = np.linalg.norm(fd - sens.matrix, axis=0) / np.maximum(np.linalg.norm(sens.matrix, axis=0), 1e-300)
-        print(f"{model:10s}: KKT Jacobian {kkt * 1e3:.1f} ms (first call, building its functions: {first:.2f} s); "
+        print(f"{model:10s}: KKT Jacobian {kkt * 1e3:.2f} ms (first call, building its functions: {first:.2f} s); "
               f"finite differences ({2 * len(names)} warm solves) {t_fd:.2f} s, {t_fd / kkt:.0f}x slower; "
               f"median column difference {np.median(err):.1e} (FD at the production tolerance)")
 

@@ -128,6 +128,24 @@ def test_every_column_matches_finite_differences(model, case):
     assert (sens.active != []) == (case == "contact")
 
 
+@pytest.mark.parametrize("case", ["bent", "contact"])
+def test_sequential_two_step_equals_the_one_nlp_kkt(case):
+    """The sequential Jacobian from the tube alone then the chain equals the one-NLP KKT
+    solve (the former path, kept as the reference) to 1e-8 relative, every variable of dx
+    (tube, its multipliers, chain) and every output column; same active set."""
+    prob = hc.load_problem(PAPER, BENT if case == "bent" else CONTACT)
+    fm, rep, p, _ = solve_forward(prob, "sequential")
+    names = S.expand_names(prob, ALL)
+    new = S.sensitivity_at(prob, fm, rep.x, p, rep.lam_g, names)
+    ref = S.sensitivity_at(prob, fm, rep.x, p, rep.lam_g, names, one_nlp=True)
+    assert new.active == ref.active and new.weakly_active == ref.weakly_active
+    assert (new.active != []) == (case == "contact")
+    assert np.allclose(new.values, ref.values, rtol=0, atol=1e-15)
+    for a, b in ((new.matrix, ref.matrix), (new.dx, ref.dx)):
+        scale = np.maximum(np.linalg.norm(b, axis=0), 1e-300)
+        assert np.all(np.linalg.norm(a - b, axis=0) <= 1e-8 * scale + 1e-14 * np.abs(b).max())
+
+
 def test_tube_alone_jacobian():
     """No chain: the outputs are the tube tip and its tangent; E scales the bending."""
     prob = hc.load_problem(PAPER, {"chain.total_balls": 0, "tube.tendons.0.tension": 2.0})
