@@ -78,3 +78,52 @@ def test_linear_ellipsoid_agrees_with_monte_carlo(tension):
         print(f"\n{tension} N {key}: linear {np.round(a * 1e3, 4)} mm, Monte Carlo {np.round(b * 1e3, 4)} mm")
         big = a > 0.05 * a.max()
         assert np.all(np.abs(b / a - 1)[big] < 0.10)
+
+
+def test_batch_figure_ellipses_have_the_covariance_axes():
+    """The 1-sigma ellipse drawn in each view: its semi-axes (the patch's own transform of the
+    unit circle's points (1, 0) and (0, 1)) are the square roots of the eigenvalues of the
+    view's 2x2 block of the 3x3 covariance, along its eigenvectors (closed form for a
+    symmetric 2x2 here), times the stated factor; the legend says it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hybrid_casadi.plots.batch import _sigma_handles, draw_sigma_ellipses, sigma_factor
+
+    A = np.array([[1.0, 0.3, -0.2], [0.0, 0.6, 0.4], [0.1, 0.0, 0.9]]) * 1e-3  # m
+    cov = A @ A.T  # m^2
+    tip, proxy = np.array([0.02, -0.01, 0.1]), np.array([0.015, -0.008, 0.095])
+    rec = {"tip": tip.tolist(), "tube_tip_proxy": proxy.tolist(),
+           "uncertainty": {"tip": {"covariance": cov.tolist()},
+                           "tube_tip_proxy": {"covariance": (0.25 * cov).tolist()}}}
+    factor = 5.0
+    fig, ax = plt.subplots()
+    # page axes (right, up) of each view: front = (y, x), side = (z, x)
+    for view, (h, v) in (("front", (1, 0)), ("side", (2, 0))):
+        patches = draw_sigma_ellipses(ax, rec, view, factor)
+        assert [p.get_gid() for p in patches] == ["sigma_tip", "sigma_tube_tip_proxy"]
+        for patch, c3, centre in zip(patches, (cov, 0.25 * cov), (tip, proxy), strict=True):
+            a, b, c = c3[h, h], c3[h, v], c3[v, v]
+            root = np.hypot(0.5 * (a - c), b)
+            lam1, lam2 = 0.5 * (a + c) + root, 0.5 * (a + c) - root
+            theta = 0.5 * np.arctan2(2 * b, a - c)
+            major = np.array([np.cos(theta), np.sin(theta)]) * np.sqrt(lam1) * 1e3 * factor  # mm
+            minor = np.array([-np.sin(theta), np.cos(theta)]) * np.sqrt(lam2) * 1e3 * factor
+            pts = patch.get_patch_transform().transform([[0, 0], [1, 0], [0, 1]])
+            assert np.allclose(pts[0], [centre[h] * 1e3, centre[v] * 1e3], atol=1e-12)
+            d1, d2 = pts[1] - pts[0], pts[2] - pts[0]
+            assert min(np.abs(d1 - major).max(), np.abs(d1 + major).max()) < 1e-9
+            assert min(np.abs(d2 - minor).max(), np.abs(d2 + minor).max()) < 1e-9
+    plt.close(fig)
+    labels = [h.get_label() for h in _sigma_handles(5)]
+    assert labels == ["tip 1-sigma, linear propagation, axes x5", "tube-tip proxy 1-sigma, linear propagation, axes x5"]
+    assert "axes x" not in _sigma_handles(1)[0].get_label()
+    # the factor: the median largest semi-axis to >= 3 % of the span, the largest <= 15 %
+    big = np.sqrt(np.linalg.eigvalsh(cov).max()) * 1e3  # mm: the tip's; the proxy's is half
+    nice = [1, 2, 5, 10, 20, 50, 100]
+    median = np.median([big, big / 2])
+    expected = min(next(f for f in nice if f * median >= 3.0), max(f for f in nice if f * big <= 15.0))
+    assert sigma_factor([rec], 100.0) == expected
+    assert sigma_factor([rec], 100.0 * 1e-3) == 1  # already large at the panel's scale

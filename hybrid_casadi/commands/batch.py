@@ -26,7 +26,8 @@ def register(sub) -> None:
     b.add_argument("--force", action="store_true", help="recompute finished cases")
     b.add_argument("--plots", action="store_true", help="write each case's front/side view and summary.png")
     b.add_argument("--uncertainty", default=None, metavar="FILE",
-                   help="TOML of parameter standard deviations: 1-sigma tip covariance columns in cases.csv")
+                   help="TOML of parameter standard deviations: 1-sigma tip covariance columns in "
+                        "cases.csv, ellipses on the --plots figures")
     b.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE",
                    help="override a key of every case (SI units), e.g. solver.nodes=20; repeatable")
     b.add_argument("--allow-large", action="store_true",

@@ -64,6 +64,11 @@ def plot_case(result, problem, path=None, title: str | None = None, *, axes=None
         fig = new_figure(path, figsize=(11, 4.6))
         axes = [fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)]
     fig = plot_robot(r, problem, None, axes=axes)
+    if r.get("uncertainty"):  # --uncertainty: the 1-sigma ellipses in the front and side views
+        factor = max(sigma_factor([r], max(np.ptp(ax.get_xlim()), np.ptp(ax.get_ylim()))) for ax in axes[:2])
+        for ax, view in zip(axes[:2], ("front", "side"), strict=True):
+            draw_sigma_ellipses(ax, r, view, factor)
+        axes[1].legend(handles=_sigma_handles(factor), loc="best", fontsize=7, framealpha=0.8)
     if own:
         tip = ", ".join(f"{MM * v:.1f}" for v in r["tip"])
         fig.suptitle(f"{title or problem.name}\n{r.get('model', '')} model "
@@ -99,7 +104,75 @@ def _draw_small(ax, rec: dict, view: str, color: str, ball_d: float, n_inside: i
         ax.plot(ext[:, 0], ext[:, 1], "-", color="#e07a00", lw=1.0, zorder=4)
 
 
-def _legend(fig, first_key, first_vals) -> None:
+SIGMA_COLORS = {"tip": "k", "tube_tip_proxy": "#e6007e"}
+SIGMA_LABELS = {"tip": "tip", "tube_tip_proxy": "tube-tip proxy"}
+_NICE = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000)
+
+
+def covariance_ellipse(cov2, center, factor: float = 1.0, **kw):
+    """The 1-sigma ellipse of a 2x2 covariance block (m^2) at ``center`` (mm), its axes
+    multiplied by ``factor``, as a matplotlib `Ellipse` (mm).
+
+    The semi-axes are the square roots of the eigenvalues of the block (the projection of the
+    3-D 1-sigma ellipsoid of J Sigma J^T onto the view's plane, `hybrid_casadi.uncertainty`;
+    the marginal covariance of the two page coordinates), the orientation that of the
+    eigenvector of the larger one.
+    """
+    from matplotlib.patches import Ellipse
+
+    w, v = np.linalg.eigh(np.asarray(cov2, float))
+    w = np.sqrt(np.maximum(w, 0.0)) * MM * factor
+    angle = float(np.degrees(np.arctan2(v[1, 1], v[0, 1])))  # the major axis (largest eigenvalue)
+    return Ellipse(tuple(np.asarray(center, float)), width=2 * w[1], height=2 * w[0], angle=angle, **kw)
+
+
+def _sigma_parts(rec: dict):
+    """(key, 3x3 covariance m^2, centre m) of the tip and tube-tip proxy of a record."""
+    unc = rec.get("uncertainty") or {}
+    centres = {"tip": rec.get("tip"), "tube_tip_proxy": rec.get("tube_tip_proxy")}
+    for key in ("tip", "tube_tip_proxy"):
+        part = unc.get(key)
+        if part and centres[key] is not None:
+            yield key, np.asarray(part["covariance"], float), np.asarray(centres[key], float)
+
+
+def sigma_factor(records, span_mm: float, typical: float = 0.03, largest: float = 0.15) -> int:
+    """The scale-up of the 1-sigma ellipses (stated in the legend), from 1, 2, 5, 10, ...: the
+    smallest that makes the median over the records of the largest semi-axis at least
+    ``typical`` of the panel's span (mm), but not so large that the largest semi-axis of all
+    exceeds ``largest`` of it; 1 when the ellipses are already that large."""
+    big = [float(np.sqrt(max(np.linalg.eigvalsh(c).max(), 0.0))) * MM
+           for rec in records for _, c, _ in _sigma_parts(rec)]
+    big = [b for b in big if b > 0.0]
+    if not big:
+        return 1
+    need = next((f for f in _NICE if f * np.median(big) >= typical * span_mm), _NICE[-1])
+    cap = max((f for f in _NICE if f * max(big) <= largest * span_mm), default=1)
+    return int(min(need, cap))
+
+
+def draw_sigma_ellipses(ax, rec: dict, view: str, factor: float = 1.0) -> list:
+    """Draw a record's 1-sigma ellipses (tip, tube-tip proxy; `covariance_ellipse`) in one view."""
+    v = get_view(view)
+    out = []
+    for key, cov, centre in _sigma_parts(rec):
+        idx = [v.h, v.v]
+        e = covariance_ellipse(cov[np.ix_(idx, idx)], v.project(centre * MM), factor, fc="none",
+                               ec=SIGMA_COLORS[key], lw=0.9, zorder=6, gid=f"sigma_{key}")
+        ax.add_patch(e)
+        out.append(e)
+    return out
+
+
+def _sigma_handles(factor: float) -> list:
+    from matplotlib.lines import Line2D
+
+    scale = "" if factor == 1 else f", axes x{factor:g}"
+    return [Line2D([], [], ls="", marker="o", mfc="none", mec=SIGMA_COLORS[k], ms=7,
+                   label=f"{SIGMA_LABELS[k]} 1-sigma, linear propagation{scale}") for k in SIGMA_COLORS]
+
+
+def _legend(fig, first_key, first_vals, sigma: float | None = None) -> None:
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
@@ -112,6 +185,8 @@ def _legend(fig, first_key, first_vals) -> None:
                 "position); arrow / \u2299 \u2297 = its dipole"),
           Line2D([], [], color=MAGNET_COLOR, marker=">", ms=6, lw=1.5,
                  label="magnet off the panel: direction and distance from the tip")]
+    if sigma is not None:  # --uncertainty: the 1-sigma ellipses
+        h += _sigma_handles(sigma)
     fig.legend(handles=h, loc="upper center", ncol=min(len(h), 5), fontsize=8,
                bbox_to_anchor=(0.5, 0.985 - 0.0), frameon=False)
 
@@ -174,6 +249,11 @@ def plot_summary(batch, records: dict, path=None, model: str = "", *, fig=None,
     w_side = np.ptp(lims["side"][0]) / max(np.ptp(lims["side"][1]), 1e-9)
     w_front = np.ptp(lims["front"][0]) / max(np.ptp(lims["front"][1]), 1e-9)
     cell_h = 2.1
+    # --uncertainty: one scale-up of the 1-sigma ellipses for every panel
+    sigma = None
+    if any(r.get("uncertainty") for r in records.values()):
+        span = max(max(np.ptp(lims[k][0]), np.ptp(lims[k][1])) for k in lims)
+        sigma = sigma_factor([r for r in records.values() if r.get("status") == "solved"], span)
     own = fig is None
     if own:
         fig = new_figure(path, figsize=(n_cols * cell_h * (w_side + w_front) + 1.8,
@@ -207,6 +287,8 @@ def plot_summary(batch, records: dict, path=None, model: str = "", *, fig=None,
                 solved = rec.get("status") == "solved" and "centerline" in rec
                 if solved:
                     _draw_small(ax, rec, view, color, ball_d, n_inside)
+                    if sigma is not None:
+                        draw_sigma_ellipses(ax, rec, view, sigma)
                 else:
                     ax.text(0.5, 0.5, rec.get("status", "pending"), ha="center", va="center",
                             transform=ax.transAxes, color="crimson", fontsize=8)
@@ -236,6 +318,6 @@ def plot_summary(batch, records: dict, path=None, model: str = "", *, fig=None,
                  "solved (side: z right, x up, +y towards the viewer; front: looking along "
                  "+z, y right, x up)", fontsize=10, y=0.997)
     if first_key:
-        _legend(fig, first_key, first_vals)
+        _legend(fig, first_key, first_vals, sigma)
     save(fig, path, dpi)
     return fig
