@@ -114,3 +114,128 @@ def test_cli_calibrate_writes_outputs(tmp_path, cli):
     bad = cli("calibrate", str(batch), "--measured", str(tmp_path / "m.csv"), "--fit", "tube.tendons.0.tension",
               "--out", str(out))
     assert bad.returncode == 2 and "axis of the batch" in bad.stderr
+
+
+# ---------------------------------------------------------------------- centreline points
+def tube_run(pr, values=None, nodes=None):
+    """The public forward of a case's tube-only run (the chain removed) at ``values``."""
+    over = {"chain.total_balls": 0, "chain.extended_balls": 0}
+    if nodes:
+        over["solver.nodes"] = nodes
+    r = hc.forward(hc.with_values(hc.with_values(pr, values or {}), over))
+    assert r.solved
+    return np.asarray(r.data["centerline"])  # rows [s, x, y, z], m
+
+
+def centreline_data(probs, true, noise, seed, every=2):
+    """Synthetic centreline points: every ``every``-th node of each case's tube-only run."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k, pr in enumerate(probs):
+        for s, *xyz in tube_run(pr, true)[1::every]:
+            out.append((k, s, (np.asarray(xyz) + noise * rng.normal(size=3)).tolist()))
+    return out
+
+
+def test_centreline_interpolation_and_its_jacobian():
+    """The interpolated collocated centreline between the nodes against a tube-only run on four
+    times the intervals (whose nodes include the coarse grid's midpoints), and its Jacobian
+    d(point)/dE against central differences of re-solves."""
+    from hybrid_casadi.calibration import centreline_points, tube_only
+    from hybrid_casadi.sensitivity import kkt_sensitivity, parameter_derivative, with_parameters
+    from hybrid_casadi.statics import solve_forward
+
+    case = hc.load_problem(PAPER, {"tube.tendons.0.tension": 13.734})
+    pr = tube_only(case)
+    fm, rep, p, nodes_s = solve_forward(pr, "sequential")
+    mid = 0.5 * (nodes_s[:-1] + nodes_s[1:])
+    pts, _ = centreline_points(fm, rep.x, p, nodes_s, mid)
+    fine = tube_run(case, nodes=4 * pr.solver.nodes)
+    ref = np.array([fine[np.argmin(np.abs(fine[:, 0] - s)), 1:] for s in mid])
+    assert np.allclose(fine[np.argmin(np.abs(fine[:, 0] - mid[3])), 0], mid[3], atol=1e-12)
+    err = np.abs(pts - ref).max()
+    chord = np.abs(0.5 * (np.asarray(fine[::4, 1:])[:-1] + np.asarray(fine[::4, 1:])[1:]) - ref).max()
+    print(f"\ninterpolation error {err:.2e} m (the chord midpoint's: {chord:.2e} m)")
+    assert err < 2e-6 and err < 0.02 * chord
+    at_nodes, _ = centreline_points(fm, rep.x, p, nodes_s, nodes_s)
+    assert np.allclose(at_nodes, fm.evaluate(rep.x, p)["node_p"].T, atol=1e-15)
+    names = ["tube.youngs_modulus"]
+    D = parameter_derivative(pr, fm, names)
+    dx = kkt_sensitivity(fm, rep.x, p, rep.lam_g, D)[0]
+    s = np.array([0.3, 0.77, 0.999]) * pr.tube.length
+    _, J = centreline_points(fm, rep.x, p, nodes_s, s, dx, D)
+    h = 1e-4 * E0
+    ys = []
+    for sign in (1, -1):
+        q = with_parameters(pr, {"tube.youngs_modulus": E0 + sign * h})
+        f2, r2, p2, n2 = solve_forward(q, "sequential")
+        ys.append(centreline_points(f2, r2.x, p2, n2, s)[0])
+    fd = (ys[0] - ys[1]) / (2 * h)
+    assert np.abs(fd - J[:, :, 0]).max() < 1e-4 * np.abs(J).max()
+
+
+def test_e_from_centreline_points_noise_free():
+    """Tube-only centreline points (no tip rows) made at E + 10 %: E recovered to 1e-6."""
+    probs = cases(tensions=(3.924, 13.734), directions=([0, 1, 0],))
+    true = {"tube.youngs_modulus": 1.1 * E0}
+    res = calibrate_cases(probs, [None] * len(probs), ["tube.youngs_modulus"],
+                          centreline=centreline_data(probs, true, 0.0, 0, every=4))
+    print(res["estimate"], res["rms_before"], res["rms_after"], res["centreline_points"])
+    assert res["status"] == "solved" and res["centreline_points"] == 10
+    assert abs(res["estimate"][0] / (1.1 * E0) - 1) < 1e-6
+    assert res["rms_after"] < 1e-9 < 1e-4 < res["rms_before"]
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_e_from_noisy_centreline_points_within_three_standard_errors(seed):
+    probs = cases(tensions=(3.924, 13.734), directions=([0, 1, 0],))
+    true = {"tube.youngs_modulus": 0.9 * E0}
+    res = calibrate_cases(probs, [None] * len(probs), ["tube.youngs_modulus"],
+                          centreline=centreline_data(probs, true, 5e-4, seed))
+    z = (res["estimate"][0] - 0.9 * E0) / res["standard_error"][0]
+    print(f"\nseed {seed}: E {res['estimate'][0]:.5g} +- {res['standard_error'][0]:.3g}, z = {z:.2f}, "
+          f"sigma {res['residual_sigma'] * 1e3:.3f} mm")
+    assert abs(z) < 3.0 and 0.3e-3 < res["residual_sigma"] < 0.8e-3
+
+
+def test_cli_calibrate_with_centreline_rows_and_malformed_rows(tmp_path, cli):
+    batch = tmp_path / "b.toml"
+    batch.write_text(f'base = "{PAPER}"\n[axes]\n"tube.tendons.0.tension" = [3.924, 13.734]\n')
+    probs = cases(tensions=(3.924, 13.734), directions=([0, 1, 0],))
+    true = {"tube.youngs_modulus": 1.05 * E0}
+    tips = synthetic(probs, true, 0.0, 0)
+    pts = centreline_data(probs, true, 0.0, 0, every=5)
+    head = ["case", "tube_tip_proxy_x", "tube_tip_proxy_y", "tube_tip_proxy_z", "tip_x", "tip_y", "tip_z",
+            "centreline_s", "centreline_x", "centreline_y", "centreline_z"]
+    rows = [[k, *map(repr, y.tolist()), "", "", "", ""] for k, y in enumerate(tips)]
+    rows += [[k, "", "", "", "", "", "", repr(float(s)), *map(repr, xyz)] for k, s, xyz in pts]
+
+    def write(name, body):
+        with open(tmp_path / name, "w", newline="") as fh:
+            csv.writer(fh).writerows([head, *body])
+        return str(tmp_path / name)
+
+    out = tmp_path / "out"
+    res = cli("calibrate", str(batch), "--measured", write("m.csv", rows), "--fit", "tube.youngs_modulus",
+              "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    cal = json.loads((out / "calibration.json").read_text())
+    assert cal["centreline_points"] == len(pts) and cal["measured_coordinates"] == 12 + 3 * len(pts)
+    assert abs(cal["estimate"][0] / (1.05 * E0) - 1) < 1e-6
+    assert "After calibration" in (out / "table.md").read_text()
+    n_tip = len(tips)
+    bad_rows = [
+        (rows[:n_tip + 1] + [[0, "", "", "", "", "", "", "0.05", "0.0", "x", "0.05"]], "column centreline_y: 'x'"),
+        (rows[:n_tip + 1] + [[1, "", "", "", "", "", "", "0.05", "0.0", "", "0.05"]], "centreline_y: empty"),
+        (rows[:n_tip + 1] + [[0, *rows[0][1:7], "0.05", "0.0", "0.0", "0.05"]], "either a case's tip row"),
+        (rows[:n_tip + 1] + [[0, "", "", "", "", "", "", "-0.01", "0.0", "0.0", "0.05"]], "must be >= 0"),
+        (rows[:n_tip + 1] + [[0, "", "", "", "", "", "", "5.0", "0.0", "0.0", "0.05"]], "beyond the tube's length"),
+        (rows[:n_tip + 1] + [[7, "", "", "", "", "", "", "0.05", "0.0", "0.0", "0.05"]], "unknown case"),
+    ]
+    bad_line = n_tip + 3  # the header, the tip rows, one good centreline row, then the bad one
+    for body, words in bad_rows:
+        bad = cli("calibrate", str(batch), "--measured", write("bad.csv", body), "--fit", "tube.youngs_modulus",
+                  "--out", str(out))
+        assert bad.returncode == 2, (words, bad.stderr)
+        assert f"line {bad_line}" in bad.stderr and words in bad.stderr and "Traceback" not in bad.stderr
+        assert len(bad.stderr.strip().splitlines()) == 1
