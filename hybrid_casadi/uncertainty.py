@@ -123,8 +123,10 @@ def csv_columns(unc: dict | None) -> dict:
 
 
 # ---------------------------------------------------------------------- Monte Carlo
-def _mc_worker(args) -> list:
-    """Solve a chunk of perturbed problems (runs in a spawned worker: one BLAS thread)."""
+def _mc_worker(problem, model, names, base_values, draws) -> list:
+    """Solve a chunk of perturbed problems (one Dask task, or a loop in this process); each
+    solve is warm from the process's previous one. Returns [tip, tube_tip_proxy] (m, 6 numbers;
+    the proxy nan without extended balls) or None (failed) per draw."""
     import os
 
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -132,7 +134,6 @@ def _mc_worker(args) -> list:
     from .sensitivity import with_parameters
     from .statics import result_object, solve_forward
 
-    problem, model, names, base_values, draws = args
     out = []
     for d in draws:
         pr = with_parameters(problem, dict(zip(names, base_values + d, strict=True)))
@@ -141,38 +142,56 @@ def _mc_worker(args) -> list:
             out.append(None)
             continue
         res = result_object(pr, model, fm, rep, p, nodes_s, 0.0)
+        if res["status"] == "failed":
+            out.append(None)
+            continue
         proxy = res["balls"][pr.chain.inside_balls] if pr.has_chain and pr.chain.extended_balls else [math.nan] * 3
         out.append([*res["tip"], *proxy])
     return out
 
 
 def monte_carlo(problem: Problem, sigmas: dict[str, float], model: str = "sequential", samples: int = 500,
-                seed: int = 0, workers: int = 2) -> dict:
+                seed: int = 0, workers: int = 2, scheduler: str | None = "local", per_task: int = 10,
+                engine=None) -> dict:
     """Sample the parameters (independent normals), solve each forward, and return the sample
-    covariance of the tip and the tube-tip proxy (m^2) with its ellipsoid semi-axes.
+    covariance of the tip and the tube-tip proxy (m^2) with its ellipsoid semi-axes (m).
 
-    Runs on a process pool of ``workers`` spawned processes (each warm-starts along its chunk).
+    The samples run as Dask tasks (`hybrid_casadi.runs.DaskEngine`) of ``per_task`` samples
+    each: ``scheduler="local"`` (the default) starts a ``distributed.LocalCluster`` of
+    ``workers`` single-threaded worker processes listening on 127.0.0.1 only and stops it at
+    the end; an address (``tcp://HOST:PORT``) uses an existing cluster; ``scheduler=None`` with
+    ``workers=1`` runs them in this process (`SerialEngine`, the reference). ``engine``: an
+    open `Engine` to use instead (left open). Within a worker process each solve is warm from
+    that process's previous one. The draws depend only on ``seed``; results are put back in
+    draw order (``values``: one row [tip, tube_tip_proxy] per draw, None when it failed).
     """
-    import concurrent.futures as cf
-    import multiprocessing as mp
-
+    from .runs.engines import make_engine
     from .sensitivity import value_of
 
     names, sig = _expand(problem, sigmas)
     base = np.array([value_of(problem, n) for n in names])
     draws = np.random.default_rng(seed).normal(size=(samples, len(names))) * sig
-    chunks = np.array_split(draws, max(1, workers * 4))
-    tasks = [(problem, model, names, base, c) for c in chunks if len(c)]
-    if workers > 1:
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            parts = list(pool.map(_mc_worker, tasks))
-    else:
-        parts = [_mc_worker(t) for t in tasks]
-    ys = [y for part in parts for y in part]
-    ok = np.array([y for y in ys if y is not None], float)
-    out = {"samples": samples, "solved": int(len(ok)), "seed": seed}
+    per_task = max(1, int(per_task))
+    tasks = [(f"mc-{i}", (problem, model, names, base, draws[i:i + per_task]))
+             for i in range(0, samples, per_task)]
+    own = engine is None
+    if own:
+        engine = make_engine(scheduler, workers) if scheduler is not None else make_engine(None, workers)
+    try:
+        described = engine.describe()
+        parts = {}
+        for key, part in engine.run(_mc_worker, tasks,
+                                    on_error=lambda key, msg: [None] * len(tasks[int(key[3:]) // per_task][1][4])):
+            parts[int(key[3:])] = part
+    finally:
+        if own:
+            engine.close()
+    ys = [y for i in sorted(parts) for y in parts[i]]
+    ok = np.array([y for y in ys if y is not None], float).reshape(-1, 6)
+    out = {"samples": samples, "solved": int(len(ok)), "seed": seed, "engine": described, "values": ys,
+           "units": {"covariance": "m^2", "semi_axes": "m", "mean": "m"}}
     for key, sl in (("tip", slice(0, 3)), ("tube_tip_proxy", slice(3, 6))):
-        if not len(ok) or not np.all(np.isfinite(ok[:, sl])):
+        if len(ok) < 2 or not np.all(np.isfinite(ok[:, sl])):
             out[key] = None
             continue
         cov = np.cov(ok[:, sl].T)

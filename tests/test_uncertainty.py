@@ -62,6 +62,26 @@ def test_cli_forward_and_batch_uncertainty(tmp_path, cli):
     assert row["status"] == "solved"
 
 
+def test_monte_carlo_on_a_local_dask_cluster():
+    """12 samples as Dask tasks on a LocalCluster of 2 workers that monte_carlo starts and
+    stops: the same per-sample outputs as the serial loop in this process (draws depend on the
+    seed only; results back in draw order), and no worker process left afterwards."""
+    import psutil
+
+    p = hc.load_problem(PAPER, {"tube.tendons.0.tension": 3.924})
+    before = {c.pid for c in psutil.Process().children(recursive=True)}
+    mc = monte_carlo(p, SIGMAS, samples=12, seed=3, workers=2, per_task=3)
+    assert mc["engine"] == {"engine": "DaskEngine", "scheduler": "local", "workers": 2}
+    left = [c for c in psutil.Process().children(recursive=True) if c.pid not in before
+            and "resource_tracker" not in " ".join(c.cmdline())]  # multiprocessing's, for life
+    psutil.wait_procs(left, timeout=10)
+    assert not [c for c in left if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+    ref = monte_carlo(p, SIGMAS, samples=12, seed=3, workers=1, scheduler=None, per_task=5)
+    assert ref["engine"]["engine"] == "SerialEngine" and mc["solved"] == ref["solved"] == 12
+    assert np.abs(np.array(mc["values"]) - np.array(ref["values"])).max() < 1e-9  # m
+    assert np.allclose(mc["tip"]["covariance"], np.cov(np.array(ref["values"])[:, :3].T), rtol=1e-5, atol=1e-16)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("tension", [3.924, 13.734])
 def test_linear_ellipsoid_agrees_with_monte_carlo(tension):
