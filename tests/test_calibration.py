@@ -233,9 +233,15 @@ def test_cli_calibrate_with_centreline_rows_and_malformed_rows(tmp_path, cli):
         (rows[:n_tip + 1] + [[7, "", "", "", "", "", "", "0.05", "0.0", "0.0", "0.05"]], "unknown case"),
     ]
     bad_line = n_tip + 3  # the header, the tip rows, one good centreline row, then the bad one
-    for body, words in bad_rows:
-        bad = cli("calibrate", str(batch), "--measured", write("bad.csv", body), "--fit", "tube.youngs_modulus",
-                  "--out", str(out))
-        assert bad.returncode == 2, (words, bad.stderr)
-        assert f"line {bad_line}" in bad.stderr and words in bad.stderr and "Traceback" not in bad.stderr
-        assert len(bad.stderr.strip().splitlines()) == 1
+    from hybrid_casadi.calibration import calibrate_batch
+    from hybrid_casadi.validation import ProblemError
+
+    for body, words in bad_rows[:-1]:  # in process (the CLI's exit 2 and one line: below)
+        with pytest.raises(ProblemError) as info:
+            calibrate_batch(batch, write("bad.csv", body), "tube.youngs_modulus")
+        msg = str(info.value)
+        assert f"line {bad_line}" in msg and words in msg and "\n" not in msg, (words, msg)
+    bad = cli("calibrate", str(batch), "--measured", write("bad.csv", bad_rows[-1][0]), "--fit",
+              "tube.youngs_modulus", "--out", str(out))
+    assert bad.returncode == 2 and bad_rows[-1][1] in bad.stderr and f"line {bad_line}" in bad.stderr
+    assert "Traceback" not in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
