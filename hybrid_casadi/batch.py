@@ -571,10 +571,28 @@ def _structure_key(case: Case, model: str, source: str):
         return "invalid"
 
 
-def _partition(groups: list[list], workers: int) -> list[list]:
-    """Split structure groups over workers (largest first), splitting groups if needed."""
+def _warm_segments(batch: Batch, todo: list[int], model: str, source: str) -> list[list[int]]:
+    """The cases to solve as continuation segments (`continuation.sweep_segments`): grouped by
+    NLP structure, each segment a path along the continuous axes, values in ascending order."""
+    from .continuation import sweep_segments
+
+    keys: dict = {}
+
+    def key(index: int):
+        if index not in keys:
+            keys[index] = _structure_key(batch.cases[index], model, source)
+        return keys[index]
+
+    return sweep_segments(list(batch.axes.values()), todo, key)
+
+
+def _partition(groups: list[list], workers: int, split: bool = True) -> list[list]:
+    """Split structure groups over workers (largest first), splitting groups if needed.
+
+    ``split=False`` (warm continuation segments): groups are kept whole and in their order,
+    so each worker solves every segment it gets as a path."""
     groups = sorted((g for g in groups if g), key=len, reverse=True)
-    while len(groups) < workers and groups and len(groups[0]) > 1:
+    while split and len(groups) < workers and groups and len(groups[0]) > 1:
         big = groups.pop(0)
         half = (len(big) + 1) // 2
         groups += [big[:half], big[half:]]
@@ -582,7 +600,7 @@ def _partition(groups: list[list], workers: int) -> list[list]:
     bins: list[list] = [[] for _ in range(min(workers, len(groups)))]
     for g in groups:
         min(bins, key=len).extend(g)
-    return [sorted(b) for b in bins if b]
+    return [sorted(b) if split else b for b in bins if b]
 
 
 def _progress(total: int, initial: int, enabled: bool):
@@ -648,8 +666,13 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
     """Run a batch programmatically. Returns a summary dict (see `run_batch_cli`).
 
     Raises `ProblemError` for a bad batch file, `--set`, or measured file (all checked
-    before anything is solved). `warm=True` warm-starts each case from the previous one of
-    its structure (faster, but results then depend on the case order). More than
+    before anything is solved). `warm=True` solves the cases as continuation segments
+    (`hybrid_casadi.continuation.sweep_segments`): along each continuous axis (numbers, in
+    ascending order) every case warm-starts from its solved neighbour, the first case of a
+    segment (and every step along a non-numeric axis, e.g. a field direction) starts cold; the
+    results depend only on the cases, not on the order of the values in the file, nor on
+    ``workers`` (whole segments per worker). On Dask (``scheduler``) every case starts cold. A
+    rerun that reuses finished cases starts a segment cold after a reused case. More than
     `MAX_CASES` cases need `allow_large`. ``scheduler`` (``"local"`` or ``tcp://HOST:PORT``)
     runs the cases on Dask (`hybrid_casadi.runs.DaskEngine`; ``workers`` local workers).
     """
@@ -686,10 +709,17 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
     write_cases_csv(out, batch, records)
     source = str(batch.base_path)
 
+    # warm: continuation segments (each case right after its nearest solved neighbour along a
+    # continuous axis, the first of a segment cold; hybrid_casadi.continuation.sweep_segments)
+    segments = _warm_segments(batch, todo, model, source) if warm and todo and scheduler is None else []
+    if segments:
+        todo = [k for seg in segments for k in seg]
+    warm_of = {k: j > 0 for seg in segments for j, k in enumerate(seg)}
+
     def task(case: Case) -> tuple:
         return (case.index, case.doc, model,
                 {"inputs": case.inputs, "set": batch.overrides, "base": source, "sha": case.sha,
-                 "warm": warm, "uncertainty": uncertainty})
+                 "warm": warm_of.get(case.index, False), "uncertainty": uncertainty})
 
     by_index = batch.cases  # case k is batch.cases[k], made on demand
     plotter = _CasePlotter(out, batch) if plots else None
@@ -721,10 +751,13 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
         finally:
             bar.close()
     else:
-        groups: dict = {}
-        for index in todo:
-            groups.setdefault(_structure_key(by_index[index], model, source), []).append(index)
-        plan = _partition(list(groups.values()), n_workers)
+        if segments:  # whole segments per worker, each in continuation order
+            plan = _partition(segments, n_workers, split=False)
+        else:
+            groups: dict = {}
+            for index in todo:
+                groups.setdefault(_structure_key(by_index[index], model, source), []).append(index)
+            plan = _partition(list(groups.values()), n_workers)
         ctx = _mp_context()
         pools = [ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_worker_init,
                                      initargs=(os.getpid(),)) for _ in plan]

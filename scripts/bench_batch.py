@@ -1,7 +1,10 @@
 """Wall time of the whole 24-case batch per model and worker count, NLP build included.
 
-    python scripts/bench_batch.py [--batch problems/experiments_24.toml] [--models ...]
+    python scripts/bench_batch.py [--batch problems/experiments_24.toml | --sweep 20] [--models ...]
                                   [--workers 1 2] [--warm cold warm] [--repeat 1]
+
+``--sweep N`` runs a generated batch instead: paper.toml with N tendon tensions from 0 to
+13.734 N (the fine sweep a warm continuation is made for).
 
 Each measurement is a fresh subprocess `python -m hybrid_casadi batch BATCH --model M
 --workers W --out TMPDIR --force`, timed from outside (interpreter start, imports, NLP
@@ -55,6 +58,8 @@ def run_once(batch, model, workers, keep=None, warm=False) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", default=str(ROOT / "problems" / "experiments_24.toml"))
+    ap.add_argument("--sweep", type=int, default=0, metavar="N",
+                    help="a generated batch: N tensions 0..13.734 N on paper.toml")
     ap.add_argument("--models", nargs="+", default=["closed-form", "sequential", "coupled"])
     ap.add_argument("--workers", nargs="+", type=int, default=[1, 2])
     ap.add_argument("--repeat", type=int, default=1)
@@ -64,6 +69,12 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", default=None, metavar="DIR",
                     help="write each run into DIR/MODEL_wW instead of a temporary directory")
     args = ap.parse_args(argv)
+    if args.sweep:
+        tmpdir = tempfile.mkdtemp(prefix="bench_sweep_")
+        values = ", ".join(repr(round(13.734 * k / max(args.sweep - 1, 1), 6)) for k in range(args.sweep))
+        args.batch = str(Path(tmpdir) / f"sweep_{args.sweep}.toml")
+        Path(args.batch).write_text(f'base = "{(ROOT / "problems" / "paper.toml").as_posix()}"\n'
+                                    f'[axes]\n"tube.tendons.0.tension" = [{values}]\n', encoding="utf-8")
     print(f"batch {args.batch}; {os.cpu_count()} CPUs; each row = fresh subprocess, --force")
     head = (f"{'model':12s} {'start':5s} {'workers':>7s} {'wall [s]':>9s} {'solved':>7s} {'sum case [s]':>13s} "
             f"{'median case [s]':>16s} {'max case [s]':>13s} {'load avg':>9s}")

@@ -321,3 +321,39 @@ def test_resume_after_sigkill_mechanics(tmp_path):
     keys = [f"{p}_{a}" for p in ("tip", "tube_tip_proxy") for a in "xyz"]
     for a, b in zip(resumed, ref["rows"], strict=True):
         assert [a[k] for k in keys] == [b[k] for k in keys]
+
+
+# ---------------------------------------------------------------------- warm continuation
+def _by_inputs(out: Path) -> dict:
+    """Per-case JSON (timings and the case number dropped) and CSV rows, keyed by the inputs."""
+    def strip(obj):
+        if isinstance(obj, dict):
+            return {k: strip(v) for k, v in obj.items()
+                    if not k.endswith("seconds") and k not in ("index", "document_sha256")}
+        return [strip(v) for v in obj] if isinstance(obj, list) else obj
+
+    recs = {json.dumps(r["case"]["inputs"], sort_keys=True): strip(r)
+            for r in (json.loads(p.read_text()) for p in out.glob("case_*.json"))}
+    rows = {}
+    for row in read_csv(out / "cases.csv"):
+        row.pop("case"), row.pop("seconds")
+        rows[tuple(sorted((k, v) for k, v in row.items() if k.startswith(("tube.", "magnet.")))) ] = row
+    return {"json": recs, "csv": rows}
+
+
+def test_warm_batch_results_do_not_depend_on_the_case_order(tmp_path):
+    """The same warm (continuation) batch with its axis values shuffled: every case's JSON and
+    CSV row equal bit for bit (up to timings and case numbers); the CSV keeps the file order."""
+    body = ('[set]\n"solver.nodes" = 12\n[axes]\n"tube.tendons.0.tension" = {t}\n'
+            '"magnet.direction" = {d}\n')
+    a = write_batch(tmp_path, body.format(t="[0.0, 1.0, 2.0]", d="[[0, 1, 0], [0, 0, 1]]"), "a.toml")
+    b = write_batch(tmp_path, body.format(t="[2.0, 0.0, 1.0]", d="[[0, 0, 1], [0, 1, 0]]"), "b.toml")
+    ra = run_batch(a, "coupled", tmp_path / "a", progress=False, warm=True)
+    rb = run_batch(b, "coupled", tmp_path / "b", progress=False, warm=True)
+    assert ra["solved"] == rb["solved"] == 6
+    assert [r["tube.tendons.0.tension"] for r in read_csv(tmp_path / "b" / "cases.csv")] == \
+        ["2.0", "2.0", "0.0", "0.0", "1.0", "1.0"]  # rows in the file's order
+    assert _by_inputs(tmp_path / "a") == _by_inputs(tmp_path / "b")
+    # whole segments per worker: two workers give the same files
+    run_batch(b, "coupled", tmp_path / "w2", progress=False, warm=True, workers=2)
+    assert _by_inputs(tmp_path / "w2") == _by_inputs(tmp_path / "b")
