@@ -286,3 +286,20 @@ def test_closed_pipe_exits_quietly():
     res = subprocess.run(cmd, shell=True, cwd=ROOT, capture_output=True, text=True, timeout=120,
                          env=dict(os.environ))
     assert res.stdout.startswith("{") and res.stderr == ""
+
+
+def test_forward_command_loads_no_plotting_field_or_cluster_modules():
+    """The `forward` command path (no --plot) in a fresh interpreter: the result printed, and
+    matplotlib, magpylib, dask/distributed, tqdm and the batch machinery never imported."""
+    heavy = ("matplotlib", "magpylib", "dask", "distributed", "tqdm", "hybrid_casadi.batch",
+             "hybrid_casadi.plots", "hybrid_casadi.ik")
+    code = ("import sys, runpy\n"
+            f"sys.argv = ['hybrid_casadi', 'forward', {PAPER!r}, '--json']\n"
+            "try:\n    runpy.run_module('hybrid_casadi', run_name='__main__')\n"
+            "except SystemExit as exc:\n    assert not exc.code, exc.code\n"
+            f"loaded = sorted(m for m in sys.modules if m.split('.')[0] in {heavy!r}[:5] or m in {heavy!r})\n"
+            "print('LOADED', loaded, file=sys.stderr)\n")
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=240)
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["status"] == "solved"
+    assert "LOADED []" in res.stderr, res.stderr.strip().splitlines()[-1]

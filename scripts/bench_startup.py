@@ -1,0 +1,200 @@
+"""Cold start-up of a CLI process against a bare ``python -c "import casadi, numpy"``.
+
+    python scripts/bench_startup.py [--repeat 7] [--problem problems/paper.toml]
+                                    [--cases bare forward forward-nocache ...]
+
+Each measurement is a fresh subprocess timed from outside (interpreter start to exit);
+the table gives the median and min over ``--repeat`` runs and the ratio of the median to
+the bare import's median in the same run (issue 10's target: 1.5x). Rows:
+
+* ``bare``: ``python -c "import casadi, numpy"`` (the baseline);
+* ``import``: ``python -c "import hybrid_casadi"``;
+* ``forward``: ``python -m hybrid_casadi forward PROBLEM`` with the on-disk NLP cache
+  (`hybrid_casadi.nlpcache`) warm (a first run fills a temporary cache directory);
+* ``forward-nocache``: the same with ``HYBRID_CASADI_CACHE=0`` (every NLP built);
+* ``forward-cold-cache``: the same with an empty cache directory each run (builds and writes).
+
+``--build`` (in this process instead): the NLP builds of that forward call, each repeated
+``--repeat`` times: IPOPT's ``nlpsol`` built from the expressions (CasADi's AD of the
+gradient, Jacobian and Lagrangian Hessian), against what an on-disk cache of CasADi-serialised
+derivative Functions would cost (``Function.deserialize`` of the three, then ``nlpsol``
+given them), and the SX graph construction of the models (``ForwardModel``); medians and
+ratios to the plain build. With ``--jit`` also the same NLP with ``jit: True`` (the system C
+compiler, ``-O0``/``-O1``): the compile time and the cold tube solve's median against the
+SX virtual machine's.
+
+Bytecode: the runs use a temporary ``PYTHONPYCACHEPREFIX`` with writing allowed (a first
+run fills it), so the package's modules load from .pyc as in an installed package even when
+the environment sets ``PYTHONDONTWRITEBYTECODE`` (which would recompile every module,
+about 40 ms, on each start).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CASES = ("bare", "import", "forward", "forward-nocache", "forward-cold-cache")
+
+
+def command(case: str, problem: str) -> list[str]:
+    if case == "bare":
+        return [sys.executable, "-c", "import casadi, numpy"]
+    if case == "import":
+        return [sys.executable, "-c", "import hybrid_casadi"]
+    return [sys.executable, "-m", "hybrid_casadi", "forward", problem]
+
+
+def timed(cmd: list[str], env: dict) -> float:
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wall = time.perf_counter() - t0
+    if res.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)}: exit {res.returncode}: {res.stderr.strip()[-300:]}")
+    return wall
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--problem", default=str(ROOT / "problems" / "paper.toml"))
+    ap.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
+    ap.add_argument("--build", action="store_true", help="time the NLP builds in this process")
+    ap.add_argument("--jit", action="store_true", help="with --build: also CasADi's JIT (needs gcc)")
+    args = ap.parse_args(argv)
+    if args.build:
+        return bench_build(args.problem, args.repeat, args.jit)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_startup_"))
+    try:
+        env = dict(os.environ)
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        env["PYTHONPYCACHEPREFIX"] = str(tmp / "pyc")
+        env["HYBRID_CASADI_CACHE_DIR"] = str(tmp / "nlp")
+        envs = {"forward-nocache": {**env, "HYBRID_CASADI_CACHE": "0"}}
+        for case in args.cases:  # fill the bytecode and the NLP cache once
+            timed(command(case, args.problem), envs.get(case, env))
+        results: dict[str, list[float]] = {c: [] for c in args.cases}
+        for _ in range(args.repeat):  # interleaved, so a change in the machine's load hits every row
+            for case in args.cases:
+                if case == "forward-cold-cache":
+                    shutil.rmtree(tmp / "empty", ignore_errors=True)
+                    e = {**env, "HYBRID_CASADI_CACHE_DIR": str(tmp / "empty")}
+                else:
+                    e = envs.get(case, env)
+                results[case].append(timed(command(case, args.problem), e))
+        base = statistics.median(results["bare"]) if "bare" in results else float("nan")
+        print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}, {args.repeat} runs each; "
+              f"problem {args.problem}")
+        print(f"{'case':<20} {'median [s]':>10} {'min [s]':>8} {'ratio to bare':>14}")
+        for case, walls in results.items():
+            med = statistics.median(walls)
+            print(f"{case:<20} {med:10.3f} {min(walls):8.3f} {med / base:14.2f}")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+def _median_ms(fn, repeat: int) -> float:
+    walls = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        walls.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(walls)
+
+
+def bench_build(problem_path: str, repeat: int, jit: bool) -> int:
+    """The forward call's NLP builds, plain against from a (serialised) cache; see the docstring."""
+    import casadi as ca
+    import numpy as np
+
+    import hybrid_casadi.statics as statics
+    from hybrid_casadi.nlp import HybridStructure, structure_for
+    from hybrid_casadi.problem import load_problem
+    from hybrid_casadi.tube import constant_strain_guess
+
+    problem = load_problem(problem_path)
+    built: list[tuple[str, dict, dict]] = []
+    plain = ca.nlpsol
+
+    def recording(name, plugin, nlp, opts):
+        built.append((name, nlp, dict(opts)))
+        return plain(name, plugin, nlp, opts)
+
+    ca.nlpsol = recording
+    try:
+        t0 = time.perf_counter()
+        statics.forward_result(problem, "sequential")
+        first = time.perf_counter() - t0
+    finally:
+        ca.nlpsol = plain
+    t0 = time.perf_counter()
+    statics.forward_result(problem, "sequential")
+    second = time.perf_counter() - t0
+    print(f"forward_result: first call {1e3 * first:.1f} ms (builds), second {1e3 * second:.1f} ms "
+          f"(ratio {first / second:.1f})")
+    structure, nodes_s = structure_for(problem, "sequential")
+    for model in ("sequential", "tube"):
+        st = structure if model == "sequential" else HybridStructure(structure.tube, "tube")
+        ms = _median_ms(lambda st=st: statics.ForwardModel(st, 1e-10, 500), repeat)
+        print(f"ForwardModel({model}) SX graph construction: {ms:.1f} ms")
+    print(f"{'NLP':<8} {'nx':>4} {'nlpsol [ms]':>12} {'deserialise [ms]':>17} {'nlpsol given [ms]':>18} "
+          f"{'cached/plain':>13} {'entry [MB]':>11}")
+    names = ("nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
+    for name, nlp, opts in built:
+        opts = {k: v for k, v in opts.items() if k != "hess_lag_factory"}
+        solver = plain(name, "ipopt", nlp, opts)
+        blobs = [solver.get_function(fn).serialize() for fn in names]
+        t_plain = _median_ms(lambda nlp=nlp, opts=opts: plain("a", "ipopt", nlp, opts), repeat)
+        t_deser = _median_ms(lambda blobs=blobs: [ca.Function.deserialize(b) for b in blobs], repeat)
+        loaded = (ca.Function.deserialize(b) for b in blobs)
+        given = {**opts, **dict(zip(("grad_f", "jac_g", "hess_lag"), loaded, strict=True))}
+        t_given = _median_ms(lambda nlp=nlp, given=given: plain("b", "ipopt", nlp, given), repeat)
+        mb = sum(len(b) for b in blobs) / 1e6
+        print(f"{name:<8} {solver.size1_in(0):>4} {t_plain:12.1f} {t_deser:17.1f} {t_given:18.1f} "
+              f"{(t_deser + t_given) / t_plain:13.2f} {mb:11.1f}")
+    if jit:
+        import shutil as _sh
+
+        if _sh.which("gcc") is None:
+            print("jit: no gcc on PATH")
+            return 0
+        tube_fm = statics.get_model(HybridStructure(structure.tube, "tube"), 1e-10, 500)
+        _, nodes_s = structure_for(problem, "tube")
+        x0 = tube_fm.var.pack(constant_strain_guess(problem, nodes_s))
+        args = {"x0": x0, "p": tube_fm.parameters(problem, nodes_s), "lbg": tube_fm.nlp.lbg,
+                "ubg": tube_fm.nlp.ubg}
+        opts = {k: v for k, v in tube_fm.nlp._options.items() if k != "hess_lag_factory"}
+        base = tube_fm.nlp.solver
+        t_vm = _median_ms(lambda: base(**args), 5 * repeat)
+        print(f"tube cold solve, SX virtual machine: {t_vm:.2f} ms ({base.stats()['iter_count']} iterations)")
+        for flags in ("-O0", "-O1"):
+            with tempfile.TemporaryDirectory() as tmp:
+                cwd = os.getcwd()
+                os.chdir(tmp)
+                try:
+                    t0 = time.perf_counter()
+                    s = plain("j", "ipopt", tube_fm.nlp._nlp,
+                              {**opts, "jit": True, "compiler": "shell",
+                               "jit_cleanup": False, "jit_options": {"flags": [flags], "verbose": False}})
+                    t_build = time.perf_counter() - t0
+                    t_solve = _median_ms(lambda s=s: s(**args), 5 * repeat)
+                finally:
+                    os.chdir(cwd)
+            x = np.asarray(s(**args)["x"]).ravel()
+            same = float(np.max(np.abs(x - np.asarray(base(**args)["x"]).ravel())))
+            print(f"tube cold solve, jit {flags}: build {t_build:.2f} s, solve {t_solve:.2f} ms "
+                  f"(ratio to the VM {t_solve / t_vm:.2f}), max |dx| {same:.1e}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
