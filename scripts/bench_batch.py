@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -75,6 +76,14 @@ def main(argv=None) -> int:
         args.batch = str(Path(tmpdir) / f"sweep_{args.sweep}.toml")
         Path(args.batch).write_text(f'base = "{(ROOT / "problems" / "paper.toml").as_posix()}"\n'
                                     f'[axes]\n"tube.tendons.0.tension" = [{values}]\n', encoding="utf-8")
+    try:
+        return _table(args)
+    finally:
+        if args.sweep:
+            shutil.rmtree(Path(args.batch).parent, ignore_errors=True)
+
+
+def _table(args) -> int:
     print(f"batch {args.batch}; {os.cpu_count()} CPUs; each row = fresh subprocess, --force")
     head = (f"{'model':12s} {'start':5s} {'workers':>7s} {'wall [s]':>9s} {'solved':>7s} {'sum case [s]':>13s} "
             f"{'median case [s]':>16s} {'max case [s]':>13s} {'load avg':>9s}")

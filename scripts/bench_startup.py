@@ -9,19 +9,12 @@ the bare import's median in the same run (issue 10's target: 1.5x). Rows:
 
 * ``bare``: ``python -c "import casadi, numpy"`` (the baseline);
 * ``import``: ``python -c "import hybrid_casadi"``;
-* ``forward``: ``python -m hybrid_casadi forward PROBLEM`` with the on-disk NLP cache
-  (`hybrid_casadi.nlpcache`) warm (a first run fills a temporary cache directory);
-* ``forward-nocache``: the same with ``HYBRID_CASADI_CACHE=0`` (every NLP built);
-* ``forward-cold-cache``: the same with an empty cache directory each run (builds and writes).
-
-``--build`` (in this process instead): the NLP builds of that forward call, each repeated
-``--repeat`` times: IPOPT's ``nlpsol`` built from the expressions (CasADi's AD of the
-gradient, Jacobian and Lagrangian Hessian), against what an on-disk cache of CasADi-serialised
-derivative Functions would cost (``Function.deserialize`` of the three, then ``nlpsol``
-given them), and the SX graph construction of the models (``ForwardModel``); medians and
-ratios to the plain build. With ``--jit`` also the same NLP with ``jit: True`` (the system C
-compiler, ``-O0``/``-O1``): the compile time and the cold tube solve's median against the
-SX virtual machine's.
+* ``scipy``: the bare import plus the scipy modules the forward path imports (``scipy.sparse``,
+  ``scipy.linalg``, ``scipy.sparse.linalg``: the stability test): the floor of a forward
+  process before anything is built;
+* ``forward``: ``python -m hybrid_casadi forward PROBLEM`` (the default, sequential model);
+* ``forward-coupled``: the same with ``--model coupled``;
+* ``closed-form``: the same with ``--model closed-form`` (no NLP).
 
 Bytecode: the runs use a temporary ``PYTHONPYCACHEPREFIX`` with writing allowed (a first
 run fills it), so the package's modules load from .pyc as in an installed package even when
@@ -42,7 +35,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = ("bare", "import", "forward", "forward-nocache", "forward-cold-cache")
+CASES = ("bare", "import", "scipy", "forward", "forward-coupled", "closed-form")
 
 
 def command(case: str, problem: str) -> list[str]:
@@ -50,7 +43,10 @@ def command(case: str, problem: str) -> list[str]:
         return [sys.executable, "-c", "import casadi, numpy"]
     if case == "import":
         return [sys.executable, "-c", "import hybrid_casadi"]
-    return [sys.executable, "-m", "hybrid_casadi", "forward", problem]
+    if case == "scipy":
+        return [sys.executable, "-c", "import casadi, numpy, scipy.sparse, scipy.linalg, scipy.sparse.linalg"]
+    extra = {"forward-coupled": ["--model", "coupled"], "closed-form": ["--model", "closed-form"]}.get(case, [])
+    return [sys.executable, "-m", "hybrid_casadi", "forward", problem, *extra]
 
 
 def timed(cmd: list[str], env: dict) -> float:
@@ -77,19 +73,12 @@ def main(argv=None) -> int:
         env = dict(os.environ)
         env.pop("PYTHONDONTWRITEBYTECODE", None)
         env["PYTHONPYCACHEPREFIX"] = str(tmp / "pyc")
-        env["HYBRID_CASADI_CACHE_DIR"] = str(tmp / "nlp")
-        envs = {"forward-nocache": {**env, "HYBRID_CASADI_CACHE": "0"}}
-        for case in args.cases:  # fill the bytecode and the NLP cache once
-            timed(command(case, args.problem), envs.get(case, env))
+        for case in args.cases:  # fill the bytecode once
+            timed(command(case, args.problem), env)
         results: dict[str, list[float]] = {c: [] for c in args.cases}
         for _ in range(args.repeat):  # interleaved, so a change in the machine's load hits every row
             for case in args.cases:
-                if case == "forward-cold-cache":
-                    shutil.rmtree(tmp / "empty", ignore_errors=True)
-                    e = {**env, "HYBRID_CASADI_CACHE_DIR": str(tmp / "empty")}
-                else:
-                    e = envs.get(case, env)
-                results[case].append(timed(command(case, args.problem), e))
+                results[case].append(timed(command(case, args.problem), env))
         base = statistics.median(results["bare"]) if "bare" in results else float("nan")
         print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}, {args.repeat} runs each; "
               f"problem {args.problem}")

@@ -3,10 +3,14 @@
 
     python scripts/bench_warm_cap.py [--batch problems/experiments_24.toml] [--caps 100 30]
 
-For each model and cap (the first cap is the baseline, 100 = the old value), one batch in
-this process after a warm-up batch (NLP builds excluded): wall seconds, IPOPT iterations in
-all, warm solves that hit the cap (and then fell back to a cold start), and the ratio of the
-wall time to the baseline's. Case results are checked to agree across caps (1e-9 m).
+For each model, first the same batch cold (``warm=False``, the CLI's default: the baseline
+row), then per cap one warm batch (continuation segments, `hybrid_casadi.batch.run_batch`);
+each in this process after a warm-up batch (NLP builds excluded): wall seconds, IPOPT
+iterations in all, warm solves that hit the cap (and then fell back to a cold start), the
+ratio of the wall time to the cold baseline's, and the largest tip change from it.
+``--repeat R`` runs every row R times, interleaved, and reports the median wall time.
+``--index-order`` adds, per cap, the warm batch as it was before the continuation segments
+(every case warm from the one before it, in case-index order: rows ``CAP*``).
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -41,18 +46,33 @@ def _counting():
     return counts, original
 
 
-def run(batch: str, model: str, cap: int) -> dict:
-    solve.CompiledNLP.__init__.__defaults__ = (cap,)
+def run(batch: str, model: str, cap: int | None, index_order: bool = False) -> dict:
+    """One batch (cap None: cold) after a warm-up batch with the same cap (builds excluded);
+    `index_order`: one warm segment in case-index order (the batch before sweep_segments)."""
+    import hybrid_casadi.batch as hb
+
+    segments = hb._warm_segments
+    if index_order:
+        hb._warm_segments = lambda _batch, todo, _model, _source: [sorted(todo)]
+    try:
+        return _run(batch, model, cap)
+    finally:
+        hb._warm_segments = segments
+
+
+def _run(batch: str, model: str, cap: int | None) -> dict:
+    warm = cap is not None
+    solve.CompiledNLP.__init__.__defaults__ = (cap if warm else solve.WARM_MAX_ITER,)
     import hybrid_casadi.statics as statics
 
     statics._CACHE.clear()  # rebuild with this cap
     with tempfile.TemporaryDirectory() as warmup:
-        run_batch(batch, model, warmup, progress=False, warm=True)
+        run_batch(batch, model, warmup, progress=False, warm=warm)
     counts, original = _counting()
     try:
         with tempfile.TemporaryDirectory() as out:
             t0 = time.perf_counter()
-            summary = run_batch(batch, model, out, progress=False, warm=True)
+            summary = run_batch(batch, model, out, progress=False, warm=warm)
             wall = time.perf_counter() - t0
             tips = {p.name: json.loads(p.read_text()).get("tip") for p in Path(out).glob("case_*.json")}
     finally:
@@ -67,20 +87,29 @@ def main() -> None:
     ap.add_argument("--batch", default=str(ROOT / "problems" / "experiments_24.toml"))
     ap.add_argument("--models", nargs="+", default=["sequential", "coupled"])
     ap.add_argument("--caps", nargs="+", type=int, default=[100, solve.WARM_MAX_ITER])
+    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--index-order", action="store_true")
     args = ap.parse_args()
-    print(f"load average {os.getloadavg()[0]:.2f}")
+    print(f"load average {os.getloadavg()[0]:.2f}; {args.batch}")
     print(f"{'model':<11} {'cap':>4} {'wall s':>7} {'ratio':>6} {'iterations':>10} {'warm':>5} {'capped':>6} "
           f"{'failed':>6}")
     for model in args.models:
-        base = None
-        for cap in args.caps:
-            r = run(args.batch, model, cap)
-            if base is None:
-                base = r
+        rows: dict = {}
+        for _ in range(args.repeat):
+            for cap in [None, *args.caps]:
+                rows.setdefault(cap, []).append(run(args.batch, model, cap))
+                if cap is not None and args.index_order:
+                    rows.setdefault(f"{cap}*", []).append(run(args.batch, model, cap, index_order=True))
+        base = rows[None][0]
+        base_wall = statistics.median(x["wall"] for x in rows[None])
+        for cap, rs in rows.items():
+            r = rs[0]
+            wall = statistics.median(x["wall"] for x in rs)
             worst = max((sum((a - b) ** 2 for a, b in zip(r["tips"][k], base["tips"][k], strict=True)) ** 0.5
                          for k in r["tips"] if r["tips"][k] and base["tips"].get(k)), default=0.0)
-            print(f"{model:<11} {cap:>4} {r['wall']:7.2f} {r['wall'] / base['wall']:6.2f} {r['iterations']:>10} "
-                  f"{r['warm']:>5} {r['capped']:>6} {r['failed']:>6}   max tip change vs baseline {worst:.1e} m")
+            print(f"{model:<11} {'cold' if cap is None else cap:>4} {wall:7.2f} {wall / base_wall:6.2f} "
+                  f"{r['iterations']:>10} {r['warm']:>5} {r['capped']:>6} {r['failed']:>6}   "
+                  f"max tip change vs cold {worst:.1e} m", flush=True)
 
 
 if __name__ == "__main__":
