@@ -571,9 +571,10 @@ def _structure_key(case: Case, model: str, source: str):
         return "invalid"
 
 
-def _warm_segments(batch: Batch, todo: list[int], model: str, source: str) -> list[list[int]]:
+def _warm_segments(batch: Batch, todo: list[int], model: str, source: str) -> tuple[list[list[int]], list]:
     """The cases to solve as continuation segments (`continuation.sweep_segments`): grouped by
-    NLP structure, each segment a path along the continuous axes, values in ascending order."""
+    NLP structure, each segment a path along the continuous axes, values in ascending order.
+    Returns the segments and the structure key of each."""
     from .continuation import sweep_segments
 
     keys: dict = {}
@@ -583,16 +584,45 @@ def _warm_segments(batch: Batch, todo: list[int], model: str, source: str) -> li
             keys[index] = _structure_key(batch.cases[index], model, source)
         return keys[index]
 
-    return sweep_segments(list(batch.axes.values()), todo, key)
+    segments = sweep_segments(list(batch.axes.values()), todo, key)
+    return segments, [key(seg[0]) for seg in segments]
 
 
-def _partition(groups: list[list], workers: int, split: bool = True) -> list[list]:
-    """Split structure groups over workers (largest first), splitting groups if needed.
+def _partition_segments(segments: list[list[int]], keys: list, workers: int) -> list[list[int]]:
+    """Whole warm segments over workers, each worker's cases in continuation order.
 
-    ``split=False`` (warm continuation segments): groups are kept whole and in their order,
-    so each worker solves every segment it gets as a path."""
+    As `_partition` does for cold cases: the segments of one structure (``keys``, one per
+    segment) stay together (one NLP build per worker), the largest structure first; while
+    there are fewer groups than workers, the largest is split at the segment boundary nearest
+    half its cases."""
+    groups: dict = {}
+    for seg, k in zip(segments, keys, strict=True):
+        groups.setdefault(k, []).append(seg)
+
+    def size(unit):
+        return sum(len(seg) for seg in unit)
+
+    units = sorted(groups.values(), key=size, reverse=True)
+    while len(units) < workers and units and len(units[0]) > 1:
+        big = units.pop(0)
+        acc, cut = 0, len(big) - 1
+        for i, seg in enumerate(big[:-1]):
+            acc += len(seg)
+            if acc >= size(big) / 2:
+                cut = i + 1
+                break
+        units += [big[:cut], big[cut:]]
+        units.sort(key=size, reverse=True)
+    bins: list[list[int]] = [[] for _ in range(min(workers, len(units)))]
+    for unit in units:
+        min(bins, key=len).extend(k for seg in unit for k in seg)
+    return [b for b in bins if b]
+
+
+def _partition(groups: list[list], workers: int) -> list[list]:
+    """Split structure groups over workers (largest first), splitting groups if needed."""
     groups = sorted((g for g in groups if g), key=len, reverse=True)
-    while split and len(groups) < workers and groups and len(groups[0]) > 1:
+    while len(groups) < workers and groups and len(groups[0]) > 1:
         big = groups.pop(0)
         half = (len(big) + 1) // 2
         groups += [big[:half], big[half:]]
@@ -600,7 +630,7 @@ def _partition(groups: list[list], workers: int, split: bool = True) -> list[lis
     bins: list[list] = [[] for _ in range(min(workers, len(groups)))]
     for g in groups:
         min(bins, key=len).extend(g)
-    return [sorted(b) if split else b for b in bins if b]
+    return [sorted(b) for b in bins if b]
 
 
 def _progress(total: int, initial: int, enabled: bool):
@@ -711,7 +741,8 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
 
     # warm: continuation segments (each case right after its nearest solved neighbour along a
     # continuous axis, the first of a segment cold; hybrid_casadi.continuation.sweep_segments)
-    segments = _warm_segments(batch, todo, model, source) if warm and todo and scheduler is None else []
+    segments, segment_keys = (_warm_segments(batch, todo, model, source) if warm and todo and scheduler is None
+                              else ([], []))
     if segments:
         todo = [k for seg in segments for k in seg]
     warm_of = {k: j > 0 for seg in segments for j, k in enumerate(seg)}
@@ -752,7 +783,7 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
             bar.close()
     else:
         if segments:  # whole segments per worker, each in continuation order
-            plan = _partition(segments, n_workers, split=False)
+            plan = _partition_segments(segments, segment_keys, n_workers)
         else:
             groups: dict = {}
             for index in todo:

@@ -53,7 +53,7 @@ def run(batch: str, model: str, cap: int | None, index_order: bool = False) -> d
 
     segments = hb._warm_segments
     if index_order:
-        hb._warm_segments = lambda _batch, todo, _model, _source: [sorted(todo)]
+        hb._warm_segments = lambda _batch, todo, _model, _source: ([sorted(todo)], [None])
     try:
         return _run(batch, model, cap)
     finally:

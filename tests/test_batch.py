@@ -357,3 +357,17 @@ def test_warm_batch_results_do_not_depend_on_the_case_order(tmp_path):
     # whole segments per worker: two workers give the same files
     run_batch(b, "coupled", tmp_path / "w2", progress=False, warm=True, workers=2)
     assert _by_inputs(tmp_path / "w2") == _by_inputs(tmp_path / "b")
+
+
+def test_warm_segments_split_over_workers_by_structure():
+    """Whole segments, in order; one structure per worker while there are as many structures
+    as workers; a single structure split at a segment boundary near half its cases."""
+    from hybrid_casadi.batch import _partition_segments
+
+    segs = [[0, 8, 16], [1, 9, 17], [4, 12, 20], [5, 13, 21]]
+    keys = ["four", "four", "eight", "eight"]
+    plan = _partition_segments(segs, keys, 2)
+    assert sorted(plan) == [[0, 8, 16, 1, 9, 17], [4, 12, 20, 5, 13, 21]]
+    one = _partition_segments(segs[:2] + [[2, 10], [3]], ["k"] * 4, 2)
+    assert sorted(one) == [[0, 8, 16, 1, 9, 17], [2, 10, 3]]
+    assert _partition_segments(segs, keys, 1) == [[0, 8, 16, 1, 9, 17, 4, 12, 20, 5, 13, 21]]
