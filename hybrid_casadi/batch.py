@@ -559,14 +559,16 @@ def summary_text(batch: Batch, records: dict, reused: set) -> str:
 
 # ---------------------------------------------------------------------- scheduling
 def _structure_key(case: Case, model: str, source: str):
-    """Cases with the same key share one compiled NLP (closed form: no NLP)."""
+    """Cases with the same key share one compiled NLP (closed form: no NLP): its structure,
+    tolerance and iteration limit (the key of `hybrid_casadi.statics.get_model`)."""
     if model == "closed-form":
         return None
     try:
         from .nlp import structure_for
 
         problem = build_problem(copy.deepcopy(case.doc), source)
-        return structure_for(problem, model if problem.has_chain else "tube")[0]
+        return (structure_for(problem, model if problem.has_chain else "tube")[0],
+                problem.solver.tolerance, problem.solver.max_iterations)
     except Exception:  # noqa: BLE001 - an invalid case fails later, in its own slot
         return "invalid"
 

@@ -371,3 +371,15 @@ def test_warm_segments_split_over_workers_by_structure():
     one = _partition_segments(segs[:2] + [[2, 10], [3]], ["k"] * 4, 2)
     assert sorted(one) == [[0, 8, 16, 1, 9, 17], [2, 10, 3]]
     assert _partition_segments(segs, keys, 1) == [[0, 8, 16, 1, 9, 17, 4, 12, 20, 5, 13, 21]]
+
+
+def test_warm_segments_keep_compiled_nlps_apart(tmp_path):
+    """A numeric axis that changes the compiled NLP (the solver tolerance) is not a warm step:
+    each NLP's cases start from their own neighbours only."""
+    from hybrid_casadi.batch import _warm_segments
+
+    path = write_batch(tmp_path, '[set]\n"solver.tolerance" = 1e-10\n[axes]\n"solver.tolerance" = [1e-10, 1e-9]\n'
+                                 '"tube.tendons.0.tension" = [0.0, 1.0]\n')
+    batch = load_batch(path)
+    segs, keys = _warm_segments(batch, list(range(4)), "coupled", str(batch.base_path))
+    assert sorted(map(sorted, segs)) == [[0, 1], [2, 3]] and keys[0] != keys[1]
