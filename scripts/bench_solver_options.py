@@ -2,6 +2,7 @@
 forward-statics NLPs of the paper robot (20 nodes), cold and warm.
 
     python scripts/bench_solver_options.py [--repeat 15] [--tension 3.924] [--step 0.2]
+                                           [--jit [-O0 -O1]]
 
 NLPs (`hybrid_casadi.statics.ForwardModel`, built once): the tube alone and the coupled
 robot (tube + chain, one NLP; paper.toml). Starts:
@@ -16,7 +17,13 @@ robot (tube + chain, one NLP; paper.toml). Starts:
 Each row: the median wall time of ``--repeat`` solves, IPOPT's iteration count, the ratio of
 the median to the default row of the same NLP and start in this run, and the largest
 difference of the solution from the default row's (a different local minimum shows up
-there). A solver or option the CasADi wheel does not ship is reported as unavailable.
+there). A solver or option the CasADi wheel does not ship is reported as unavailable. For
+each NLP and start, a line splits the default's time into CasADi's function evaluations
+(IPOPT's ``t_wall_nlp_*`` statistics) and the rest (IPOPT and MUMPS).
+``--jit FLAGS``: instead of the table, CasADi's JIT of each NLP's functions (``jit: True``,
+the ``shell`` compiler, i.e. the system C compiler, with each of FLAGS): the compile time and
+the cold and warm solve medians against the SX virtual machine's (the warm solver given the
+compiled derivative functions).
 Rows ``fatrop``: CasADi's Fatrop plugin with ``structure_detection: "auto"`` (its
 stagewise structure found from the NLP's sparsity).
 """
@@ -154,7 +161,11 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=15)
     ap.add_argument("--tension", type=float, default=3.924, help="N")
     ap.add_argument("--step", type=float, default=0.2, help="N, the warm start's tension step")
+    ap.add_argument("--jit", nargs="*", default=None, metavar="FLAG",
+                    help="time CasADi's JIT instead (default flags -O0 -O1; needs gcc)")
     args = ap.parse_args(argv)
+    if args.jit is not None:
+        return bench_jit(args, args.jit or ["-O0", "-O1"])
     print(f"casadi {ca.__version__}; {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; "
           f"paper.toml at {args.tension} N, warm from {args.tension - args.step:g} N; "
           f"median of {args.repeat} solves")
@@ -200,6 +211,16 @@ def main(argv=None) -> int:
                         continue
                     walls[variant].append(med)
                     last[variant] = (iters, status, xs)
+            if built:  # where the default's time goes: CasADi's function evaluations vs IPOPT itself
+                solver0, c0 = built[0][1], built[0][2]
+                t0 = time.perf_counter()
+                solver0(**c0)
+                wall0 = time.perf_counter() - t0
+                st = solver0.stats()
+                evals = {k[len("t_wall_nlp_"):]: v for k, v in st.items() if k.startswith("t_wall_nlp_") and v > 0}
+                print(f"{name:<11} {start:<5} default: {1e3 * wall0:.1f} ms, of which function evaluations "
+                      f"{1e3 * sum(evals.values()):.1f} ms ("
+                      + ", ".join(f"{k} {1e3 * v:.1f}" for k, v in evals.items()) + "); the rest is IPOPT + MUMPS")
             ref = None
             for variant, _, _ in built:
                 iters, status, xs = last[variant]
@@ -212,6 +233,44 @@ def main(argv=None) -> int:
                 dx = float(np.max(np.abs(xs - ref[1])))
                 print(f"{name:<11} {start:<5} {variant:<38} {1e3 * med:11.2f} {iters:5d} {med / ref[0]:6.2f} "
                       f"{dx:9.1e}  {status}", flush=True)
+    return 0
+
+
+def bench_jit(args, flags: list[str]) -> int:
+    """CasADi's JIT of the NLP functions against the SX virtual machine (see the docstring)."""
+    import shutil
+    import tempfile
+
+    if shutil.which("gcc") is None:
+        print("jit: no gcc on PATH")
+        return 0
+    print(f"casadi {ca.__version__}; load average {os.getloadavg()[0]:.2f}; median of {args.repeat} solves")
+    for name, nlp, base, lbg, ubg, p, cold, warm in setups(args.tension, args.step):
+        cargs, wargs = {**cold, "p": p, "lbg": lbg, "ubg": ubg}, {**warm, "p": p, "lbg": lbg, "ubg": ubg}
+        vm, vm_warm = ca.nlpsol("v", "ipopt", nlp, base), ca.nlpsol("w", "ipopt", nlp, {**base, **WARM})
+        c0, w0 = run(vm, cargs, args.repeat), run(vm_warm, wargs, args.repeat)
+        print(f"{name}: SX virtual machine: cold {1e3 * c0[0]:.2f} ms ({c0[1]} iterations), "
+              f"warm {1e3 * w0[0]:.2f} ms ({w0[1]} iterations)", flush=True)
+        for flag in flags:
+            with tempfile.TemporaryDirectory(prefix="bench_jit_") as tmp:
+                cwd = os.getcwd()
+                os.chdir(tmp)  # the generated C and the shared library
+                try:
+                    t0 = time.perf_counter()
+                    jit = ca.nlpsol("j", "ipopt", nlp, {**base, "jit": True, "compiler": "shell", "jit_cleanup": False,
+                                                        "jit_options": {"flags": [flag], "verbose": False}})
+                    compile_s = time.perf_counter() - t0
+                    jit_warm = ca.nlpsol("jw", "ipopt", nlp, {**base, **WARM, **{
+                        opt: jit.get_function(fn) for opt, fn in
+                        (("grad_f", "nlp_grad_f"), ("jac_g", "nlp_jac_g"), ("hess_lag", "nlp_hess_l"))}})
+                    c1, w1 = run(jit, cargs, args.repeat), run(jit_warm, wargs, args.repeat)
+                    del jit, jit_warm
+                finally:
+                    os.chdir(cwd)
+            print(f"{name}: jit {flag}: compile {compile_s:.1f} s; "
+                  f"cold {1e3 * c1[0]:.2f} ms (ratio {c1[0] / c0[0]:.2f}), "
+                  f"warm {1e3 * w1[0]:.2f} ms (ratio {w1[0] / w0[0]:.2f}); max |dx| "
+                  f"{float(np.max(np.abs(c1[3] - c0[3]))):.1e}", flush=True)
     return 0
 
 

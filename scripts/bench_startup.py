@@ -64,10 +64,9 @@ def main(argv=None) -> int:
     ap.add_argument("--problem", default=str(ROOT / "problems" / "paper.toml"))
     ap.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
     ap.add_argument("--build", action="store_true", help="time the NLP builds in this process")
-    ap.add_argument("--jit", action="store_true", help="with --build: also CasADi's JIT (needs gcc)")
     args = ap.parse_args(argv)
     if args.build:
-        return bench_build(args.problem, args.repeat, args.jit)
+        return bench_build(args.problem, args.repeat)
     tmp = Path(tempfile.mkdtemp(prefix="bench_startup_"))
     try:
         env = dict(os.environ)
@@ -100,15 +99,13 @@ def _median_ms(fn, repeat: int) -> float:
     return 1e3 * statistics.median(walls)
 
 
-def bench_build(problem_path: str, repeat: int, jit: bool) -> int:
+def bench_build(problem_path: str, repeat: int) -> int:
     """The forward call's NLP builds, plain against from a (serialised) cache; see the docstring."""
     import casadi as ca
-    import numpy as np
 
     import hybrid_casadi.statics as statics
     from hybrid_casadi.nlp import HybridStructure, structure_for
     from hybrid_casadi.problem import load_problem
-    from hybrid_casadi.tube import constant_strain_guess
 
     problem = load_problem(problem_path)
     built: list[tuple[str, dict, dict]] = []
@@ -150,38 +147,6 @@ def bench_build(problem_path: str, repeat: int, jit: bool) -> int:
         mb = sum(len(b) for b in blobs) / 1e6
         print(f"{name:<8} {solver.size1_in(0):>4} {t_plain:12.1f} {t_deser:17.1f} {t_given:18.1f} "
               f"{(t_deser + t_given) / t_plain:13.2f} {mb:11.1f}")
-    if jit:
-        import shutil as _sh
-
-        if _sh.which("gcc") is None:
-            print("jit: no gcc on PATH")
-            return 0
-        tube_fm = statics.get_model(HybridStructure(structure.tube, "tube"), 1e-10, 500)
-        _, nodes_s = structure_for(problem, "tube")
-        x0 = tube_fm.var.pack(constant_strain_guess(problem, nodes_s))
-        args = {"x0": x0, "p": tube_fm.parameters(problem, nodes_s), "lbg": tube_fm.nlp.lbg,
-                "ubg": tube_fm.nlp.ubg}
-        opts = {k: v for k, v in tube_fm.nlp._options.items() if k != "hess_lag_factory"}
-        base = tube_fm.nlp.solver
-        t_vm = _median_ms(lambda: base(**args), 5 * repeat)
-        print(f"tube cold solve, SX virtual machine: {t_vm:.2f} ms ({base.stats()['iter_count']} iterations)")
-        for flags in ("-O0", "-O1"):
-            with tempfile.TemporaryDirectory() as tmp:
-                cwd = os.getcwd()
-                os.chdir(tmp)
-                try:
-                    t0 = time.perf_counter()
-                    s = plain("j", "ipopt", tube_fm.nlp._nlp,
-                              {**opts, "jit": True, "compiler": "shell",
-                               "jit_cleanup": False, "jit_options": {"flags": [flags], "verbose": False}})
-                    t_build = time.perf_counter() - t0
-                    t_solve = _median_ms(lambda s=s: s(**args), 5 * repeat)
-                finally:
-                    os.chdir(cwd)
-            x = np.asarray(s(**args)["x"]).ravel()
-            same = float(np.max(np.abs(x - np.asarray(base(**args)["x"]).ravel())))
-            print(f"tube cold solve, jit {flags}: build {t_build:.2f} s, solve {t_solve:.2f} ms "
-                  f"(ratio to the VM {t_solve / t_vm:.2f}), max |dx| {same:.1e}")
     return 0
 
 
