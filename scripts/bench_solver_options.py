@@ -2,7 +2,7 @@
 forward-statics NLPs of the paper robot (20 nodes), cold and warm.
 
     python scripts/bench_solver_options.py [--repeat 15] [--tension 3.924] [--step 0.2]
-                                           [--jit [-O0 -O1]]
+                                           [--jit [--jit-levels O0,O1]]
 
 NLPs (`hybrid_casadi.statics.ForwardModel`, built once): the tube alone and the coupled
 robot (tube + chain, one NLP; paper.toml). Starts:
@@ -20,8 +20,9 @@ difference of the solution from the default row's (a different local minimum sho
 there). A solver or option the CasADi wheel does not ship is reported as unavailable. For
 each NLP and start, a line splits the default's time into CasADi's function evaluations
 (IPOPT's ``t_wall_nlp_*`` statistics) and the rest (IPOPT and MUMPS).
-``--jit FLAGS``: instead of the table, CasADi's JIT of each NLP's functions (``jit: True``,
-the ``shell`` compiler, i.e. the system C compiler, with each of FLAGS): the compile time and
+``--jit``: instead of the table, CasADi's JIT of each NLP's functions (``jit: True``, the
+``shell`` compiler, i.e. the system C compiler, at each optimisation level of
+``--jit-levels``, e.g. ``O0,O1`` for ``-O0`` and ``-O1``): the compile time and
 the cold and warm solve medians against the SX virtual machine's (the warm solver given the
 compiled derivative functions).
 Rows ``fatrop``: CasADi's Fatrop plugin with ``structure_detection: "auto"`` (its
@@ -161,11 +162,11 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=15)
     ap.add_argument("--tension", type=float, default=3.924, help="N")
     ap.add_argument("--step", type=float, default=0.2, help="N, the warm start's tension step")
-    ap.add_argument("--jit", nargs="*", default=None, metavar="FLAG",
-                    help="time CasADi's JIT instead (default flags -O0 -O1; needs gcc)")
+    ap.add_argument("--jit", action="store_true", help="time CasADi's JIT instead (needs gcc)")
+    ap.add_argument("--jit-levels", default="O0,O1", help="gcc optimisation levels for --jit")
     args = ap.parse_args(argv)
-    if args.jit is not None:
-        return bench_jit(args, args.jit or ["-O0", "-O1"])
+    if args.jit:
+        return bench_jit(args, [f"-{level.strip().lstrip('-')}" for level in args.jit_levels.split(",")])
     print(f"casadi {ca.__version__}; {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; "
           f"paper.toml at {args.tension} N, warm from {args.tension - args.step:g} N; "
           f"median of {args.repeat} solves")
@@ -237,20 +238,19 @@ def main(argv=None) -> int:
 
 
 def bench_jit(args, flags: list[str]) -> int:
-    """CasADi's JIT of the NLP functions against the SX virtual machine (see the docstring)."""
+    """CasADi's JIT of the NLP functions against the SX virtual machine (see the docstring);
+    the solves of the two are interleaved, so a change of the machine's load hits both."""
     import shutil
     import tempfile
 
     if shutil.which("gcc") is None:
         print("jit: no gcc on PATH")
         return 0
-    print(f"casadi {ca.__version__}; load average {os.getloadavg()[0]:.2f}; median of {args.repeat} solves")
+    print(f"casadi {ca.__version__}; load average {os.getloadavg()[0]:.2f}; median of {args.repeat} "
+          "interleaved solves")
     for name, nlp, base, lbg, ubg, p, cold, warm in setups(args.tension, args.step):
         cargs, wargs = {**cold, "p": p, "lbg": lbg, "ubg": ubg}, {**warm, "p": p, "lbg": lbg, "ubg": ubg}
         vm, vm_warm = ca.nlpsol("v", "ipopt", nlp, base), ca.nlpsol("w", "ipopt", nlp, {**base, **WARM})
-        c0, w0 = run(vm, cargs, args.repeat), run(vm_warm, wargs, args.repeat)
-        print(f"{name}: SX virtual machine: cold {1e3 * c0[0]:.2f} ms ({c0[1]} iterations), "
-              f"warm {1e3 * w0[0]:.2f} ms ({w0[1]} iterations)", flush=True)
         for flag in flags:
             with tempfile.TemporaryDirectory(prefix="bench_jit_") as tmp:
                 cwd = os.getcwd()
@@ -263,14 +263,24 @@ def bench_jit(args, flags: list[str]) -> int:
                     jit_warm = ca.nlpsol("jw", "ipopt", nlp, {**base, **WARM, **{
                         opt: jit.get_function(fn) for opt, fn in
                         (("grad_f", "nlp_grad_f"), ("jac_g", "nlp_jac_g"), ("hess_lag", "nlp_hess_l"))}})
-                    c1, w1 = run(jit, cargs, args.repeat), run(jit_warm, wargs, args.repeat)
+                    walls: dict = {k: [] for k in ("vm cold", "vm warm", "jit cold", "jit warm")}
+                    xs = {}
+                    for _ in range(args.repeat):
+                        for key, solver, call in (("vm cold", vm, cargs), ("jit cold", jit, cargs),
+                                                  ("vm warm", vm_warm, wargs), ("jit warm", jit_warm, wargs)):
+                            wall, iters, _status, x = run(solver, call, 1)
+                            walls[key].append(wall)
+                            xs[key] = (iters, x)
                     del jit, jit_warm
                 finally:
                     os.chdir(cwd)
-            print(f"{name}: jit {flag}: compile {compile_s:.1f} s; "
-                  f"cold {1e3 * c1[0]:.2f} ms (ratio {c1[0] / c0[0]:.2f}), "
-                  f"warm {1e3 * w1[0]:.2f} ms (ratio {w1[0] / w0[0]:.2f}); max |dx| "
-                  f"{float(np.max(np.abs(c1[3] - c0[3]))):.1e}", flush=True)
+            med = {k: 1e3 * statistics.median(v) for k, v in walls.items()}
+            dx = float(np.max(np.abs(xs["jit cold"][1] - xs["vm cold"][1])))
+            print(f"{name}: jit {flag}: compile {compile_s:.1f} s; cold {med['jit cold']:.2f} ms against the VM's "
+                  f"{med['vm cold']:.2f} ms ({xs['vm cold'][0]} iterations; "
+                  f"ratio {med['jit cold'] / med['vm cold']:.2f}); "
+                  f"warm {med['jit warm']:.2f} ms against {med['vm warm']:.2f} ms ({xs['vm warm'][0]} iterations; "
+                  f"ratio {med['jit warm'] / med['vm warm']:.2f}); max |dx| {dx:.1e}", flush=True)
     return 0
 
 
