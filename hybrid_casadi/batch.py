@@ -559,16 +559,66 @@ def summary_text(batch: Batch, records: dict, reused: set) -> str:
 
 # ---------------------------------------------------------------------- scheduling
 def _structure_key(case: Case, model: str, source: str):
-    """Cases with the same key share one compiled NLP (closed form: no NLP)."""
+    """Cases with the same key share one compiled NLP (closed form: no NLP): its structure,
+    tolerance and iteration limit (the key of `hybrid_casadi.statics.get_model`)."""
     if model == "closed-form":
         return None
     try:
         from .nlp import structure_for
 
         problem = build_problem(copy.deepcopy(case.doc), source)
-        return structure_for(problem, model if problem.has_chain else "tube")[0]
+        return (structure_for(problem, model if problem.has_chain else "tube")[0],
+                problem.solver.tolerance, problem.solver.max_iterations)
     except Exception:  # noqa: BLE001 - an invalid case fails later, in its own slot
         return "invalid"
+
+
+def _warm_segments(batch: Batch, todo: list[int], model: str, source: str) -> tuple[list[list[int]], list]:
+    """The cases to solve as continuation segments (`continuation.sweep_segments`): grouped by
+    NLP structure, each segment a path along the continuous axes, values in ascending order.
+    Returns the segments and the structure key of each."""
+    from .continuation import sweep_segments
+
+    keys: dict = {}
+
+    def key(index: int):
+        if index not in keys:
+            keys[index] = _structure_key(batch.cases[index], model, source)
+        return keys[index]
+
+    segments = sweep_segments(list(batch.axes.values()), todo, key)
+    return segments, [key(seg[0]) for seg in segments]
+
+
+def _partition_segments(segments: list[list[int]], keys: list, workers: int) -> list[list[int]]:
+    """Whole warm segments over workers, each worker's cases in continuation order.
+
+    As `_partition` does for cold cases: the segments of one structure (``keys``, one per
+    segment) stay together (one NLP build per worker), the largest structure first; while
+    there are fewer groups than workers, the largest is split at the segment boundary nearest
+    half its cases."""
+    groups: dict = {}
+    for seg, k in zip(segments, keys, strict=True):
+        groups.setdefault(k, []).append(seg)
+
+    def size(unit):
+        return sum(len(seg) for seg in unit)
+
+    units = sorted(groups.values(), key=size, reverse=True)
+    while len(units) < workers and units and len(units[0]) > 1:
+        big = units.pop(0)
+        acc, cut = 0, len(big) - 1
+        for i, seg in enumerate(big[:-1]):
+            acc += len(seg)
+            if acc >= size(big) / 2:
+                cut = i + 1
+                break
+        units += [big[:cut], big[cut:]]
+        units.sort(key=size, reverse=True)
+    bins: list[list[int]] = [[] for _ in range(min(workers, len(units)))]
+    for unit in units:
+        min(bins, key=len).extend(k for seg in unit for k in seg)
+    return [b for b in bins if b]
 
 
 def _partition(groups: list[list], workers: int) -> list[list]:
@@ -648,8 +698,13 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
     """Run a batch programmatically. Returns a summary dict (see `run_batch_cli`).
 
     Raises `ProblemError` for a bad batch file, `--set`, or measured file (all checked
-    before anything is solved). `warm=True` warm-starts each case from the previous one of
-    its structure (faster, but results then depend on the case order). More than
+    before anything is solved). `warm=True` solves the cases as continuation segments
+    (`hybrid_casadi.continuation.sweep_segments`): along each continuous axis (numbers, in
+    ascending order) every case warm-starts from its solved neighbour, the first case of a
+    segment (and every step along a non-numeric axis, e.g. a field direction) starts cold; the
+    results depend only on the cases, not on the order of the values in the file, nor on
+    ``workers`` (whole segments per worker). On Dask (``scheduler``) every case starts cold. A
+    rerun that reuses finished cases starts a segment cold after a reused case. More than
     `MAX_CASES` cases need `allow_large`. ``scheduler`` (``"local"`` or ``tcp://HOST:PORT``)
     runs the cases on Dask (`hybrid_casadi.runs.DaskEngine`; ``workers`` local workers).
     """
@@ -686,10 +741,18 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
     write_cases_csv(out, batch, records)
     source = str(batch.base_path)
 
+    # warm: continuation segments (each case right after its nearest solved neighbour along a
+    # continuous axis, the first of a segment cold; hybrid_casadi.continuation.sweep_segments)
+    segments, segment_keys = (_warm_segments(batch, todo, model, source) if warm and todo and scheduler is None
+                              else ([], []))
+    if segments:
+        todo = [k for seg in segments for k in seg]
+    warm_of = {k: j > 0 for seg in segments for j, k in enumerate(seg)}
+
     def task(case: Case) -> tuple:
         return (case.index, case.doc, model,
                 {"inputs": case.inputs, "set": batch.overrides, "base": source, "sha": case.sha,
-                 "warm": warm, "uncertainty": uncertainty})
+                 "warm": warm_of.get(case.index, False), "uncertainty": uncertainty})
 
     by_index = batch.cases  # case k is batch.cases[k], made on demand
     plotter = _CasePlotter(out, batch) if plots else None
@@ -721,10 +784,13 @@ def run_batch(batch_path, model: str = "sequential", out_dir="out", measured=Non
         finally:
             bar.close()
     else:
-        groups: dict = {}
-        for index in todo:
-            groups.setdefault(_structure_key(by_index[index], model, source), []).append(index)
-        plan = _partition(list(groups.values()), n_workers)
+        if segments:  # whole segments per worker, each in continuation order
+            plan = _partition_segments(segments, segment_keys, n_workers)
+        else:
+            groups: dict = {}
+            for index in todo:
+                groups.setdefault(_structure_key(by_index[index], model, source), []).append(index)
+            plan = _partition(list(groups.values()), n_workers)
         ctx = _mp_context()
         pools = [ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_worker_init,
                                      initargs=(os.getpid(),)) for _ in plan]
