@@ -170,6 +170,9 @@ class SolverOptions:
     starts: int = 1
     print_level: int = 0
     discretisation_tolerance: float = 1e-6  # m, tip error estimate (docs/accuracy.md)
+    eigenvalue: bool = False
+    """Report ``solver.reduced_hessian_min_eigenvalue`` (a diagnostic: a sparse LU and a
+    Lanczos run, 40-60 % of a warm forward call); ``stable`` is decided either way."""
 
 
 @dataclass(frozen=True)

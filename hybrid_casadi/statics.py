@@ -763,7 +763,9 @@ def result_object(problem, model, fm, rep, p, nodes_s, seconds) -> dict:
         if getattr(rep, "stable", None) is None:
             fm.judge(rep, p)
         result["stable"] = bool(rep.stable)
-        result["solver"]["reduced_hessian_min_eigenvalue"] = float(rep.min_eig)
+        # a diagnostic computed on request only (solver.eigenvalue; `stable` never needs it)
+        result["solver"]["reduced_hessian_min_eigenvalue"] = (float(rep.min_eig) if problem.solver.eigenvalue
+                                                             else None)
     return complete_forward(result, problem, model)
 
 

@@ -145,6 +145,7 @@ SOLVER = {
     "starts": Key("int", False, positive),
     "print_level": Key("int", False, non_negative),
     "discretisation_tolerance": Key("float", False, positive),  # m (docs/accuracy.md)
+    "eigenvalue": Key("bool"),  # report solver.reduced_hessian_min_eigenvalue (costs a Lanczos run)
 }
 IK = {
     "max_tension": Key("float", False, positive),
@@ -311,6 +312,9 @@ def _check_value(source: str, dotted: str, spec: Key, value) -> None:
         if spec.choices and value not in spec.choices:
             choices = ", ".join(map(repr, spec.choices))
             raise _fail(source, dotted, f"must be one of {choices}, got {value!r}")
+    elif kind == "bool":
+        if not isinstance(value, bool):
+            raise _fail(source, dotted, f"expected true or false, got {value!r}")
     elif kind == "vec3":
         if not isinstance(value, list) or len(value) != 3 or not all(_is_number(c) for c in value):
             raise _fail(source, dotted, f"expected a list of 3 numbers, got {value!r}")

@@ -261,7 +261,7 @@ def test_stable_and_energy_recomputed(path, tension, extended, direction, model)
               abs(parts["gravitational"] - e["chain_gravitational"]) / abs(e["chain_gravitational"]))
     total_parts = e["elastic"] + e["tendon"] + e["gravitational"] + e["loads"] + e["magnetic"]
     print(f"\n(g) {Path(path).stem} {tension} N {extended} {direction} {model}: stable,"
-          f" energy rel. diff {rel:.1e}, min eig {res['solver']['reduced_hessian_min_eigenvalue']:.1e}")
+          f" energy rel. diff {rel:.1e}, min eig {res['solver']['reduced_hessian_min_eigenvalue']}")
     assert rel < 1e-9
     assert e["total"] == pytest.approx(total_parts, rel=1e-12)
 

@@ -27,6 +27,7 @@ from hybrid_casadi.stability import (
     sparse_min_eig,
 )
 from hybrid_casadi.statics import forward_result, solve_forward
+from hybrid_casadi.validation import ProblemError
 
 NO_GRAVITY = "environment.gravity=[0,0,0]"
 
@@ -98,7 +99,7 @@ def test_decision_flips_where_the_dense_eigenvalue_crosses_zero(model, overrides
 def euler_rod(load_factor: float, nodes: int = 10):
     rod = ["chain.total_balls=0", "tube.length=1.0", "tube.outer_diameter=0.005", "tube.inner_diameter=0.0",
            "tube.youngs_modulus=200e9", "tube.shear_modulus=80e9", "tube.density=0.0",
-           "tube.tendons=[]", NO_GRAVITY, f"solver.nodes={nodes}"]
+           "tube.tendons=[]", NO_GRAVITY, f"solver.nodes={nodes}", "solver.eigenvalue=true"]
     EI = load_problem(PAPER, rod).tube.bending_stiffness
     P = load_factor * math.pi**2 * EI / 4.0  # cantilever: P_cr = pi^2 EI / (4 L^2), L = 1 m
     prob = load_problem(PAPER, [*rod, f"loads=[{{s=1.0, force=[0,0,{-P!r}], moment=[0,0,0]}}]"])
@@ -112,6 +113,19 @@ def test_straight_rod_under_axial_load_buckles_beyond_euler(factor, stable):
     assert abs(res["tube_tip"][0]) < 1e-9 and abs(res["tube_tip"][1]) < 1e-9  # the straight branch
     assert res["stable"] is stable
     assert (res["solver"]["reduced_hessian_min_eigenvalue"] > 0) is stable
+
+
+def test_eigenvalue_reported_on_request_only():
+    """The diagnostic eigenvalue is null unless ``solver.eigenvalue = true``; the decision is
+    the same either way, and a non-boolean value is a one-line input error."""
+    plain = load_problem(PAPER, ["chain.total_balls=0", NO_GRAVITY])
+    asked = load_problem(PAPER, ["chain.total_balls=0", NO_GRAVITY, "solver.eigenvalue=true"])
+    a, b = forward_result(plain, "tube"), forward_result(asked, "tube")
+    assert a["solver"]["reduced_hessian_min_eigenvalue"] is None
+    assert b["solver"]["reduced_hessian_min_eigenvalue"] > 0
+    assert a["stable"] is b["stable"] is True
+    with pytest.raises(ProblemError, match="solver.eigenvalue.*true or false"):
+        load_problem(PAPER, ["solver.eigenvalue=1"])
 
 
 @pytest.mark.parametrize(("model", "overrides"), CASES[:3])
