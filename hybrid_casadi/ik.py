@@ -24,7 +24,10 @@ active non-adjacent contact is not sought here); the round trip re-checks everyt
 Objective (dimensionless): (|tip - p_g| / 0.1 mm)^2 + w (1 - v . v_g) / (1 - cos 0.5 deg)
 + a small regularisation: least tension (sum (tau / tau_max)^2) or the magnet as far from
 the goal as allowed (-(|p_m - p_g| / d_max)^2). The goal is thus a stiff penalty whose
-residual is reported; a reachable goal is met exactly up to the regularisation.
+residual is reported; a reachable goal is met exactly up to the regularisation. A warm
+continuation step (`_direction_path`) adds a proximal term, `PROX_WEIGHT` times the squared
+change of phi, the magnet pose and the insertion from the step's start: it makes the solution
+isolated where the goal leaves a family of inputs (docs/dexterity.md, 'Continuation').
 
 Initial guess: the closed-form IK (section III-B), turned into a magnet direction that
 makes that field at the tube tip, then a forward solve from those inputs.
@@ -58,6 +61,13 @@ FREE_NAMES = ("tension", "rotation", "magnet-direction", "magnet-position", "ins
 """The inputs inverse kinematics may solve for (``--free``, docs/interface.md)."""
 DEFAULT_FREE = ("tension", "rotation", "magnet-direction")
 KEEPOUT_POWER = 8
+PROX_WEIGHT = 1e-6
+"""Weight of the proximal term of the IK objective: sum ((u - u_start) / scale)^2 over phi (rad),
+the magnet direction, the magnet position and the insertion (/ L, scale `PROX_POSITION_SCALE`).
+Everything free, the goal (5 conditions) leaves a family of inputs: without it the KKT matrix
+is singular along that family and every warm step creeps (IPOPT: 40-300 iterations)."""
+PROX_POSITION_SCALE = 0.1
+"""Positions are variables / L; 0.1 of the tube length (1 cm for the paper's robot)."""
 """Exponent P of the smooth keep-out body around the magnet (`keepout_body`)."""
 
 
@@ -139,12 +149,14 @@ class IKModel:
         phi = var.add("ik_phi", 1)
         mdir = var.add("ik_magnet_direction", 3)
         if st.place_magnet:  # scaled by the tube length like every position variable
-            mpos = var.add("ik_magnet_position", 3) * par.add("ik_length_scale", 1)
+            mpos_var = var.add("ik_magnet_position", 3)
+            mpos = mpos_var * par.add("ik_length_scale", 1)
         else:
             mpos = par.add("magnet_position", 3)
         base_p = par.add("ik_base_position", 3)  # / L
         if st.insertion:  # the base moved along world z, / L
-            base_p = base_p + ca.vertcat(0, 0, var.add("ik_insertion", 1))
+            ins_var = var.add("ik_insertion", 1)
+            base_p = base_p + ca.vertcat(0, 0, ins_var)
         base = ca.vertcat(base_p, ca.cos(phi / 2), 0, 0, ca.sin(phi / 2))
         mech = Mechanics(hs, var, par, {"tension": tension, "base": base,
                                         "magnet_direction": mdir, "magnet_position": mpos})
@@ -182,6 +194,18 @@ class IKModel:
             f -= weights[1] * ca.sumsqr(mpos - goal) / weights[3] ** 2
         else:
             f += weights[1] * ca.sumsqr(tension) / weights[2] ** 2
+        # proximal term (`PROX_WEIGHT`): the inputs the goal leaves free (the magnet pose, phi
+        # and insertion trade off) are held near the start's values `ik_prox_ref`
+        prox_u = [phi, mdir]
+        if st.place_magnet:
+            prox_u.append(mpos_var / PROX_POSITION_SCALE)
+        if st.insertion:
+            prox_u.append(ins_var / PROX_POSITION_SCALE)
+        prox_u = ca.vertcat(*prox_u)
+        prox_ref = par.add("ik_prox_ref", prox_u.numel())
+        self.prox_blocks = [b for b in ("ik_phi", "ik_magnet_direction", "ik_magnet_position", "ik_insertion")
+                            if b in var.blocks]
+        f += par.add("ik_prox_weight", 1) * ca.sumsqr(prox_u - prox_ref)
         g_in = list(mech.ineq)
         if st.place_magnet:
             dist2 = ca.sumsqr(mpos - goal)
@@ -257,7 +281,18 @@ class IKModel:
         values["ik_clearance"] = [0.5 * problem.magnet.diameter, 0.5 * problem.magnet.length,
                                   ik.magnet_clearance + 0.5 * problem.tube.outer_diameter + h,
                                   ik.magnet_clearance + 0.5 * problem.chain.ball_diameter]
+        values["ik_prox_weight"] = [0.0]  # on in warm continuation steps only (`anchored`)
         return self.par.pack(values)
+
+    def anchored(self, p, x, weight: float = PROX_WEIGHT) -> np.ndarray:
+        """``p`` with the proximal term (`PROX_WEIGHT`) on, its reference the inputs of ``x``."""
+        x = np.asarray(x, float)
+        ref = [x[self.var.slice(b)] / (PROX_POSITION_SCALE if b in ("ik_magnet_position", "ik_insertion") else 1.0)
+               for b in self.prox_blocks]
+        out = np.array(p, dtype=float)
+        out[self.par.slice("ik_prox_ref")] = np.concatenate(ref)
+        out[self.par.slice("ik_prox_weight")] = weight
+        return out
 
 
 def ik_structure(problem: Problem, model: str, place_magnet: bool,
@@ -446,7 +481,8 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
     if from_rep is not None:
         rep = _direction_path(ikm, p, lbx, ubx, from_rep, from_dir, goal_dir)
     elif warm and ikm.last is not None:
-        rep = ikm.nlp.solve(ikm.last.x, p, lbx, ubx, lam_g0=ikm.last.lam_g, lam_x0=ikm.last.lam_x,
+        rep = ikm.nlp.solve(ikm.last.x, ikm.anchored(p, ikm.last.x), lbx, ubx, lam_g0=ikm.last.lam_g,
+                            lam_x0=ikm.last.lam_x,
                             capped=False)
     if from_rep is None and (rep is None or not rep.success):  # cold, or a failed warm start
         if initial is not None:
@@ -492,8 +528,38 @@ def _continuation(ikm: IKModel, p, lbx, ubx, x0, warm=None):
 
 PATH_MAX_ITER = 40
 """Iteration cap of one warm step of `_direction_path` before its fallback."""
-PATH_STEP = math.radians(5.0)
-"""Largest change of the goal direction per warm step of `_direction_path`."""
+PATH_STEP = math.radians(15.0)
+"""Largest change of the goal direction per warm step of `_direction_path`. With the proximal
+term (`PROX_WEIGHT`) a 15 deg step takes 5-12 iterations (the paper robot, every input free,
+exact field); 45 deg steps fail, 5 deg steps cost 3 times as much per degree (2026-12-15)."""
+
+
+def direction_steps(a, b, max_step: float = PATH_STEP) -> list[np.ndarray]:
+    """Unit directions from ``a`` (excluded) to ``b`` (included) along a great circle, in equal
+    steps of at most ``max_step`` (rad); opposite directions turn through a perpendicular.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> steps = direction_steps(np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.radians(15))
+    >>> len(steps), np.allclose(steps[-1], [0, 1, 0])
+    (6, True)
+    """
+    a = np.asarray(a, float) / np.linalg.norm(a)
+    b = np.asarray(b, float) / np.linalg.norm(b)
+    angle = math.acos(float(np.clip(a @ b, -1.0, 1.0)))
+    steps = max(1, math.ceil(angle / max_step))
+    if angle > math.pi - 1e-6:  # opposite: any great circle; one through a perpendicular w
+        e = np.eye(3)[int(np.argmin(np.abs(a)))]
+        w = np.cross(a, e) / np.linalg.norm(np.cross(a, e))
+        out = [math.cos(k / steps * angle) * a + math.sin(k / steps * angle) * w for k in range(1, steps + 1)]
+        out[-1] = b
+    elif angle > 1e-12:  # slerp
+        out = [(math.sin((1 - k / steps) * angle) * a + math.sin(k / steps * angle) * b) / math.sin(angle)
+               for k in range(1, steps + 1)]
+    else:
+        out = [b]
+    return [u / np.linalg.norm(u) for u in out]
 
 
 def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir):
@@ -504,17 +570,11 @@ def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir):
     last point reached)."""
     i = ikm.par.slice("ik_goal_direction").start
     a = np.asarray(goal_dir, float) if from_dir is None else np.asarray(from_dir, float)
-    b = np.asarray(goal_dir, float)
-    angle = math.acos(float(np.clip(a @ b, -1.0, 1.0)))
-    steps = max(1, math.ceil(angle / PATH_STEP))
-    for k in range(1, steps + 1):
-        if angle > 1e-12:  # slerp
-            u = (math.sin((1 - k / steps) * angle) * a + math.sin(k / steps * angle) * b) / math.sin(angle)
-        else:
-            u = b
+    for u in direction_steps(a, goal_dir):
         pk = np.array(p, dtype=float)
-        pk[i:i + 3] = u / np.linalg.norm(u)
-        new = ikm.nlp.solve(rep.x, pk, lbx, ubx, lam_g0=rep.lam_g, lam_x0=rep.lam_x)  # capped
+        pk[i:i + 3] = u
+        new = ikm.nlp.solve(rep.x, ikm.anchored(pk, rep.x), lbx, ubx, lam_g0=rep.lam_g,
+                            lam_x0=rep.lam_x)  # capped
         if not new.success:  # the soft-then-stiff continuation from the last point reached
             new = _continuation(ikm, pk, lbx, ubx, rep.x)
             if not new.success:

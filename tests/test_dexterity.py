@@ -111,6 +111,52 @@ def test_mirror_inputs_mirror_the_forward_solve(problem):
     assert np.allclose(M @ np.asarray(a["tip_direction"]), b["tip_direction"], atol=1e-8)
 
 
+@pytest.mark.parametrize("b", [(0.0, 1.0, 0.0), (-1.0, 0.0, 0.0), (0.6, 0.0, 0.8), (1.0, 0.0, 0.0)])
+def test_direction_steps_great_circle(b):
+    """Equal steps of at most 15 deg on the unit sphere, ending exactly at b; opposite
+    directions too (the slerp formula divides by sin(angle) = 0 there)."""
+    a = np.array([1.0, 0.0, 0.0])
+    steps = ikmod.direction_steps(a, np.array(b), math.radians(15.0))
+    total = math.acos(float(np.clip(a @ np.array(b), -1, 1)))
+    chain = [a, *steps]
+    angles = [math.acos(float(np.clip(u @ w, -1, 1))) for u, w in zip(chain[:-1], chain[1:], strict=True)]
+    assert all(abs(np.linalg.norm(u) - 1) < 1e-12 for u in steps)
+    assert np.allclose(steps[-1], b, atol=1e-12)
+    assert max(angles) <= math.radians(15.0) + 1e-12
+    assert sum(angles) == pytest.approx(total, abs=1e-9)  # on one great circle: no detour
+    assert len(steps) == max(1, math.ceil(total / math.radians(15.0) - 1e-12))
+
+
+@pytest.mark.slow
+def test_warm_continuation_everything_free_meets_neighbours():
+    """problems/dexterity.toml (every input free, exact field): from one solved front-view
+    direction, warm continuation to 90 deg and on to 180 deg round the circle lands on solved,
+    stable poses, and the found inputs, solved forward independently, give the goal. (Before the
+    proximal term of the warm steps, ik.PROX_WEIGHT, these 15-degree steps crept through
+    40-300 IPOPT iterations and most ended unmet.)"""
+    problem = load_problem(PROBLEMS / "dexterity.toml")
+    free = ikmod.parse_free("tension,rotation,magnet-direction,magnet-position,insertion,extension")
+    goal = np.array([0.025, 0.0, 0.110])
+    v0 = ds.direction_of("front", 0.0)
+    first, _ = ds.solve_direction(problem, goal, v0, "sequential", free, max_cold=3)
+    assert first["status"] == "solved"
+    prob_n = ds._with_extension(problem, first["extended_balls"])
+    rep_prev, v_prev = first["_rep"], v0
+    for deg in (90.0, 180.0):
+        v = ds.direction_of("front", math.radians(deg))
+        ikm, rep, inputs, p, _, sol = ikmod.solve_ik(prob_n, goal, v, "sequential", free=free,
+                                                     from_rep=rep_prev, from_dir=v_prev)
+        rep_prev, v_prev = rep, v
+        r = ikmod.attempt_result(prob_n, goal, v, "sequential", free, ikm, rep, inputs, p, sol)
+        assert r["status"] == "solved" and r["stable"] is True, (deg, r.get("reason"))
+        f = forward_result(with_inputs(prob_n, r["tendon_tensions"], r["base_rotation"], r["magnet"]["direction"],
+                                       r["magnet"]["position"], r["insertion"], r["extended_balls"]), "sequential")
+        assert np.linalg.norm(np.asarray(f["tip"]) - goal) < POS_TOL
+        tip_dir = np.asarray(f["tip_direction"])
+        assert math.acos(float(np.clip(tip_dir @ v, -1, 1))) < DIR_TOL
+        assert f["magnet_clearance"] >= problem.ik.magnet_clearance - 1e-6
+
+
 def test_direction_of_planes():
     assert np.allclose(ds.direction_of("front", math.pi / 2), [0, 1, 0])
     assert np.allclose(ds.direction_of("side", math.pi / 2), [1, 0, 0])
