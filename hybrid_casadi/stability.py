@@ -23,13 +23,25 @@ Three implementations:
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import casadi as ca
 import numpy as np
-import scipy.linalg as sla
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 _CONTROLLER = None
+
+
+def _scipy():
+    """scipy's linalg, sparse and sparse.linalg, imported on first use (a third of a forward
+    process's start-up: the structured test and the chain's dense test need none of them)."""
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    return sla, sp, spla
 
 
 def single_thread():
@@ -45,6 +57,7 @@ def single_thread():
 
 def to_scipy(m) -> sp.csc_matrix:
     """A CasADi DM (sparse) as a scipy CSC matrix."""
+    _, sp, _ = _scipy()
     m = ca.DM(m)
     colind, row = m.sparsity().get_ccs()
     return sp.csc_matrix((np.asarray(m.nonzeros()), row, colind), shape=m.shape)
@@ -52,6 +65,7 @@ def to_scipy(m) -> sp.csc_matrix:
 
 def tangent_basis(J, dep_cols, dep_rows) -> np.ndarray:
     """Basis Z of {dx : J dx = 0}; rows `dep_rows` are solved for the columns `dep_cols`."""
+    sla, sp, spla = _scipy()
     J = sp.csr_matrix(J)
     n = J.shape[1]
     dep_cols = np.asarray(dep_cols, dtype=int)
@@ -82,6 +96,7 @@ def reduced_hessian_min_eig(H, J, dep_cols, dep_rows) -> float:
 
 
 def _reduced_hessian_min_eig(H, J, dep_cols, dep_rows) -> float:
+    sla, sp, _ = _scipy()
     Z = tangent_basis(J, dep_cols, dep_rows)
     if Z.shape[1] == 0:
         return 1.0
@@ -90,6 +105,26 @@ def _reduced_hessian_min_eig(H, J, dep_cols, dep_rows) -> float:
     Gr = Z.T @ Z
     Hr = 0.5 * (Hr + Hr.T)
     w = sla.eigh(Hr, Gr, eigvals_only=True)
+    return float(w[0] / max(np.abs(w).max(), 1e-300))
+
+
+def dense_reduced_min_eig(H, J, rcond: float = 1e-10) -> float:
+    """`reduced_hessian_min_eig` for small dense H and J (no dependent columns) in numpy alone:
+    Z an orthonormal basis of {dx : J dx = 0} from the SVD of J (singular values below
+    ``rcond`` times the largest count as zero, as `scipy.linalg.null_space`), then the
+    eigenvalues of Z^T H Z (Z^T Z = I). The sequential model's chain block uses it."""
+    H, J = np.asarray(H, float), np.asarray(J, float)
+    n = H.shape[0]
+    if J.shape[0]:
+        _, sv, vh = np.linalg.svd(J, full_matrices=True)
+        rank = int(np.sum(sv > rcond * sv.max())) if sv.size and sv.max() > 0 else 0
+        Z = vh[rank:].T
+    else:
+        Z = np.eye(n)
+    if Z.shape[1] == 0:
+        return 1.0
+    Hr = Z.T @ H @ Z
+    w = np.linalg.eigvalsh(0.5 * (Hr + Hr.T))
     return float(w[0] / max(np.abs(w).max(), 1e-300))
 
 
@@ -447,6 +482,7 @@ def sparse_min_eig(H, J, stable: bool, order: np.ndarray | None = None, tol: flo
     the last extreme Ritz vectors, a few steps when the equilibrium moved little (warm
     re-solves along a path). Raises `Undecided` when a factorisation is singular (dependent rows).
     """
+    _, sp, spla = _scipy()
     H, J = sp.csr_matrix(H), sp.csr_matrix(J)
     n, m = H.shape[0], J.shape[0]
     zeros = np.zeros(m)
@@ -525,6 +561,7 @@ def _lanczos(op, v0: np.ndarray, steps: int, tol: float, which: str = "max",
     when the extreme Ritz value (`which`: "max" or "min") changes by less than `tol` relative
     (Golub & Van Loan 2013, section 10.1). With `vectors`, the extreme Ritz vector is stored
     there under `which`."""
+    sla, _, _ = _scipy()
     V = np.zeros((steps + 1, v0.size))
     V[0] = v0 / np.linalg.norm(v0)
     alpha, beta = [], []

@@ -9,7 +9,6 @@ from dataclasses import replace
 
 import casadi as ca
 import numpy as np
-import scipy.sparse as sp
 
 from .accuracy import tip_error_estimate
 from .nlp import HybridStructure, Mechanics, chain_parameters, structure_for
@@ -22,10 +21,10 @@ from .stability import (
     StageLayout,
     StructuredTest,
     Undecided,
+    dense_reduced_min_eig,
     reduced_hessian_min_eig,
     single_thread,
     sparse_min_eig,
-    to_scipy,
 )
 from .tube import constant_strain_guess, tube_parameters
 
@@ -328,10 +327,10 @@ class _StabilityFunctions:
             lam_tube = x[fm.var.slice("tube_lam")]
             tube_stable, e_tube = self.tube_model._stability_functions().decide(
                 x[: self.ny], p[: self.np_tube], lam_tube)
-            h, j = (to_scipy(a) for a in self.h_chain(x, p, lam_g))
+            h, j = (np.asarray(ca.DM(a).full()) for a in self.h_chain(x, p, lam_g))  # small, dense
             n_eq = fm.eq_rows.stop - fm.eq_rows.start
-            keep = np.concatenate([np.arange(n_eq), n_eq + (active_ineq - fm.ineq_rows.start)])
-            e_chain = reduced_hessian_min_eig(h.toarray(), j[keep], [], [])
+            keep = np.concatenate([np.arange(n_eq), n_eq + (active_ineq - fm.ineq_rows.start)]).astype(int)
+            e_chain = dense_reduced_min_eig(h, j[keep])
             if not callable(e_tube):
                 e = min(e_tube, e_chain)
                 return bool(e > 1e-9), e
@@ -348,6 +347,8 @@ class _StabilityFunctions:
                 pass
 
         def matrices():
+            import scipy.sparse as sp
+
             h = sp.csc_matrix((h_nz, self._h_pattern[1], self._h_pattern[0]), shape=(fm.var.size,) * 2)
             h = h + sp.triu(h, 1).T  # upper triangle to full
             keep = np.concatenate([np.arange(fm.n_tube_rows), rows]).astype(int)

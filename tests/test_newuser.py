@@ -290,14 +290,15 @@ def test_closed_pipe_exits_quietly():
 
 def test_forward_command_loads_no_plotting_field_or_cluster_modules():
     """The `forward` command path (no --plot) in a fresh interpreter: the result printed, and
-    matplotlib, magpylib, dask/distributed, tqdm and the batch machinery never imported."""
-    heavy = ("matplotlib", "magpylib", "dask", "distributed", "tqdm", "hybrid_casadi.batch",
+    matplotlib, magpylib, dask/distributed, tqdm, scipy (a third of the start-up: the stability
+    decision needs none of it) and the batch machinery never imported."""
+    heavy = ("matplotlib", "magpylib", "dask", "distributed", "tqdm", "scipy", "hybrid_casadi.batch",
              "hybrid_casadi.plots", "hybrid_casadi.ik")
     code = ("import sys, runpy\n"
             f"sys.argv = ['hybrid_casadi', 'forward', {PAPER!r}, '--json']\n"
             "try:\n    runpy.run_module('hybrid_casadi', run_name='__main__')\n"
             "except SystemExit as exc:\n    assert not exc.code, exc.code\n"
-            f"loaded = sorted(m for m in sys.modules if m.split('.')[0] in {heavy!r}[:5] or m in {heavy!r})\n"
+            f"loaded = sorted(m for m in sys.modules if m.split('.')[0] in {heavy!r}[:6] or m in {heavy!r})\n"
             "print('LOADED', loaded, file=sys.stderr)\n")
     res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert res.returncode == 0, res.stderr

@@ -23,6 +23,7 @@ from hybrid_casadi import load_problem
 from hybrid_casadi.stability import (
     StageLayout,
     StructuredTest,
+    dense_reduced_min_eig,
     reduced_hessian_min_eig,
     sparse_min_eig,
 )
@@ -143,3 +144,18 @@ def test_reported_eigenvalue_matches_dense_reference(model, overrides):
         load_problem(PAPER, overrides), model, refine=False)[3])).min_eig == pytest.approx(dense, rel=1e-2)
     neg = sparse_min_eig(sp.csr_matrix(H - 2 * lam_min * np.eye(H.shape[0])), sp.csr_matrix(J[keep]), False)
     assert neg == pytest.approx(-lam_min / (np.abs(ev - 2 * lam_min).max()), rel=1e-2)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_dense_numpy_test_equals_scipy_reference(seed):
+    """The numpy-only reduced-Hessian eigenvalue (the sequential chain block's) against the
+    scipy reference on random indefinite problems with dependent rows and a zero tangent space."""
+    rng = np.random.default_rng(seed)
+    n, m = 12, [0, 3, 5, 11, 12, 4][seed]
+    A = rng.normal(size=(n, n))
+    H = A + A.T + (3.0 if seed % 2 else -1.0) * np.eye(n)
+    J = rng.normal(size=(m, n))
+    if m >= 4:
+        J[-1] = J[0] + 2 * J[1]  # a dependent row
+    ref = reduced_hessian_min_eig(H, J, [], [])
+    assert dense_reduced_min_eig(H, J) == pytest.approx(ref, rel=1e-9, abs=1e-12)
