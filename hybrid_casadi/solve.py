@@ -12,8 +12,9 @@ import casadi as ca
 import numpy as np
 
 from . import interrupts
+from .newton import MAX_SIZE, STATUS, KKTNewton
 
-SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level", STATUS}
 
 WARM_MAX_ITER = 30
 """Iteration cap of a warm re-solve (forward statics). A warm start is worth having only when
@@ -96,9 +97,13 @@ class CompiledNLP:
     The IPOPT solvers (and their derivative functions) are built on first use (`solver`,
     `warm_solver`): a model whose answer comes another way (the sequential model's tube and
     chain solves, `hybrid_casadi.statics`) never pays for them. `g_function` is always there.
+    With ``fast`` (small NLPs without variable bounds) a capped warm solve first tries
+    Newton's method on the KKT conditions with the start's active set (`hybrid_casadi.newton`),
+    and calls IPOPT only when that root is not accepted.
     """
 
-    def __init__(self, x, p, f, g, lbg, ubg, options: dict, warm_max_iter: int | None = WARM_MAX_ITER):
+    def __init__(self, x, p, f, g, lbg, ubg, options: dict, warm_max_iter: int | None = WARM_MAX_ITER,
+                 fast: bool = False):
         t0 = time.perf_counter()
         self.nx, self.ng = x.numel(), g.numel()
         self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
@@ -107,6 +112,8 @@ class CompiledNLP:
         self._warm_max_iter = warm_max_iter
         self._built: dict = {}  # (kind, print level) -> IPOPT solver; kind cold / warm / warm_full
         self.g_function = ca.Function("g", [x, p], [g])
+        self.fast = bool(fast) and self.nx + self.ng <= MAX_SIZE
+        self._newton: KKTNewton | None = None
         self.build_seconds = time.perf_counter() - t0
 
     def _kind_options(self, kind: str) -> dict:
@@ -167,6 +174,10 @@ class CompiledNLP:
             args["lam_g0"] = lam_g0
             args["lam_x0"] = lam_x0 if lam_x0 is not None else np.zeros(self.nx)
             kind = "warm" if capped else "warm_full"
+        if kind == "warm" and self.fast and lbx is None:
+            rep = self._newton_solve(x0, p, lam_g0)
+            if rep is not None:
+                return rep
         level = _PRINT_LEVEL[-1]
         own = int(self._options.get("ipopt.print_level", 0))
         solver = self._get(kind, None if level == own else level)
@@ -196,3 +207,23 @@ class CompiledNLP:
             seconds=seconds,
             max_violation=float(viol.max()) if viol.size else 0.0,
         )
+
+    def _newton_solve(self, x0, p, lam_g0) -> SolveReport | None:
+        """The fast path of a warm solve (`hybrid_casadi.newton`); None when not accepted."""
+        t0 = time.perf_counter()
+        if self._newton is None:
+            d = self._nlp
+            self._newton = KKTNewton(d["x"], d["p"], d["f"], d["g"], self.lbg, self.ubg)
+            self.build_seconds += time.perf_counter() - t0
+            t0 = time.perf_counter()
+        out = self._newton.solve(x0, lam_g0, p)
+        if out is None:
+            return None
+        x, lam, f, steps, residual = out
+        g = np.asarray(self.g_function(x, p)).ravel()
+        viol = np.maximum(self.lbg - g, 0) + np.maximum(g - self.ubg, 0)
+        rep = SolveReport(x=x, lam_g=lam, lam_x=np.zeros(self.nx), f=f, success=True, status=STATUS,
+                          iterations=int(steps), seconds=time.perf_counter() - t0,
+                          max_violation=float(viol.max()) if viol.size else 0.0)
+        rep.kkt_residual = residual
+        return rep

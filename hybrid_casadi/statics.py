@@ -131,7 +131,8 @@ class ForwardModel:
             ubg = np.concatenate([np.zeros(n_eq), np.full(rows.numel() - n_eq, np.inf)])
             self._chain_nlp = CompiledNLP(z, ca.vertcat(self.p_sym, y), mech.energy_chain / mech.tube.energy_ref,
                                           rows, lbg, ubg,
-                                          ipopt_options(min(self.key[1], CHAIN_TOL), self.key[2], extra=_CHAIN_IPOPT))
+                                          ipopt_options(min(self.key[1], CHAIN_TOL), self.key[2], extra=_CHAIN_IPOPT),
+                                          fast=True)  # warm: Newton on its KKT conditions first
         x0 = np.asarray(x0, float)
         return self._chain_nlp.solve(x0[self._z_idx], np.concatenate([p, x0[self._fixed_idx]]),
                                      lam_g0=lam_chain0, lam_x0=lam_x0)

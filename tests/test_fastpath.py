@@ -9,6 +9,7 @@ before, and the two equilibria must agree to the solver's tolerance, on cases of
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -69,3 +70,43 @@ def test_sequential_warm_neighbours_equal_cold():
         fm2, rep2, p2, _ = solve_forward(pk, "sequential", refine=False)
         cold_tips.append(fm2.evaluate(rep2.x, p2)["balls"][:, -1])
     assert np.abs(np.array(warm_tips) - np.array(cold_tips)).max() < 1e-8
+
+
+def _neighbour(doc, d_tension, d_magnet):
+    """The case with its first tendon's tension and the magnet's x position moved a little."""
+    tendons = [dict(t) for t in doc["tube"]["tendons"]]
+    tendons[0]["tension"] = tendons[0]["tension"] + d_tension
+    out = {**doc, "tube": {**doc["tube"], "tendons": tendons}}
+    if "magnet" in doc:
+        pos = list(doc["magnet"]["position"])
+        pos[0] += d_magnet
+        out["magnet"] = {**doc["magnet"], "position": pos}
+    return out
+
+
+def test_newton_fast_path_equals_ipopt_on_the_24_cases_and_neighbours():
+    """The warm chain solve's Newton fast path (hybrid_casadi/newton.py: the KKT conditions
+    with the start's active set) against IPOPT from a cold start, on the 24 cases' neighbours
+    (tension + 0.05 N and the magnet 0.5 mm along x; then + 0.15 N, -1 mm): every ball and the
+    tube to 1e-10 m, and most warm solves taken by the fast path (a test that cannot pass by
+    always falling back)."""
+    used, worst = 0, 0.0
+    for case in CASES:
+        solve_forward(build_problem(case.doc), "sequential", refine=False)  # the warm start
+        for dt, dm in ((0.05, 5e-4), (0.15, -1e-3)):
+            pk = build_problem(_neighbour(case.doc, dt, dm))
+            fm, rep, p, _ = solve_forward(pk, "sequential", warm=True, refine=False)
+            used += rep.status == "Newton_Converged"
+            a = fm.evaluate(rep.x, p)
+            # the reference: IPOPT from a cold start at a 100 times tighter tolerance (at 1e-10
+            # two IPOPT solves of a weakly held chain differ by up to 2.3e-10 m)
+            tight = replace(pk, solver=replace(pk.solver, tolerance=1e-12))
+            fm2, ref, p2, _ = solve_forward(tight, "sequential", refine=False)
+            assert ref.status != "Newton_Converged" and ref.success and rep.success
+            b = fm2.evaluate(ref.x, p2)
+            err = max(np.abs(a["balls"] - b["balls"]).max(), np.abs(a["node_p"] - b["node_p"]).max())
+            worst = max(worst, err)
+            assert err < 1e-10, (case.index, dt, err, np.abs(a["node_p"] - b["node_p"]).max(), rep.status)
+            assert rep.stable is ref.stable
+    print(f"\nNewton fast path taken in {used} of {2 * len(CASES)} warm solves; worst difference {worst:.1e} m")
+    assert used >= len(CASES)
