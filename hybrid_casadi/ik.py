@@ -450,7 +450,7 @@ def magnet_starts(problem: Problem, goal, goal_dir, tube_tip) -> list[dict]:
 # ---------------------------------------------------------------------- solve
 def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
              place_magnet: bool = False, warm: bool = False, start: int = 0, initial: dict | None = None,
-             *, free=None, hint: dict | None = None, from_rep=None, from_dir=None):
+             *, free=None, hint: dict | None = None, from_rep=None, from_dir=None, hold_magnet: bool = False):
     """Solve the IK NLP; returns (ik model, report, inputs dict, parameters, nodes, solution).
 
     `warm` starts from the last solution of the same structure; otherwise, or when that
@@ -459,7 +459,8 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
     tensions, phi, insertion, magnet_position, magnet_direction) through a forward solve.
     `from_rep` (a `SolveReport` of the same structure, e.g. a neighbouring direction's)
     is a warm start, walked from its goal direction `from_dir` to `goal_dir` (`_direction_path`). ``free`` is the
-    set of free inputs (`parse_free`; ``place_magnet`` adds magnet-position)."""
+    set of free inputs (`parse_free`; ``place_magnet`` adds magnet-position); ``hold_magnet``
+    keeps a placed magnet at ``problem.magnet.position`` (its bounds closed)."""
     if not problem.has_chain or problem.magnet is None:
         raise ProblemError(f"{problem.source}: chain: inverse kinematics on the mechanics model "
                            "needs a ball chain and a magnet")
@@ -477,6 +478,9 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
     ikm = get_ik_model(st, problem)
     p = ikm.parameters(problem, nodes_s, goal, goal_dir)
     lbx, ubx = ikm.bounds(problem, goal, free)
+    if hold_magnet and place_magnet:
+        held = ikm.var.slice("ik_magnet_position")
+        lbx[held] = ubx[held] = np.asarray(problem.magnet.position, float) / problem.tube.length
     rep = None
     if from_rep is not None:
         rep = _direction_path(ikm, p, lbx, ubx, from_rep, from_dir, goal_dir)
@@ -796,9 +800,15 @@ def _attempt(problem, goal, v, model, free, warm, start, hint=None, from_rep=Non
     place_magnet = "magnet-position" in free
     initial = None
     if place_magnet and not warm and from_rep is None:
-        # the magnet stays put first (a well-posed start), then it is released
-        *_, fixed_sol = solve_ik(problem if hint is None else _hinted(problem, hint), goal, v, model,
-                                 False, False, start, free=free - {"magnet-position"}, hint=hint)
+        # the magnet stays put first (a well-posed start), then it is released: held by its
+        # bounds in the same NLP (no second structure to build: 3 s with the exact field), or,
+        # when that start fails, solved in the structure without magnet placement
+        held = problem if hint is None else _hinted(problem, hint)
+        _, rep_h, *_, fixed_sol = solve_ik(held, goal, v, model, False, False, start, free=free, hint=hint,
+                                           hold_magnet=True)
+        if not rep_h.success:
+            *_, fixed_sol = solve_ik(held, goal, v, model, False, False, start,
+                                     free=free - {"magnet-position"}, hint=hint)
         initial = fixed_sol
     ikm, rep, inputs, p, nodes_s, sol = solve_ik(problem, goal, v, model, False, warm, start, initial,
                                                  free=free, hint=hint, from_rep=from_rep, from_dir=from_dir)
