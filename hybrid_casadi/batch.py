@@ -399,6 +399,19 @@ def _current(out: Path, batch: Batch, model: str) -> dict:
 
 
 # ---------------------------------------------------------------------- measured data
+def header_columns(path, header: list[str], need, hint: str) -> dict[str, int]:
+    """Column index of each name in ``need`` in a CSV ``header`` (stripped cells). Raises
+    `ProblemError` naming line 1 for a missing column (with ``hint`` in parentheses) or a
+    repeated one."""
+    for col in need:
+        if col not in header:
+            raise ProblemError(f"{path}: line 1: column {col}: missing ({hint})")
+    dup = {h for h in header if header.count(h) > 1}
+    if dup:
+        raise ProblemError(f"{path}: line 1: column {sorted(dup)[0]}: appears more than once")
+    return {c: header.index(c) for c in need}
+
+
 def load_measured(path, n_cases: int) -> dict:
     """Read and validate a measured CSV (metres). Returns case -> {column: float}."""
     path = Path(path)
@@ -415,14 +428,7 @@ def load_measured(path, n_cases: int) -> dict:
     except csv.Error as exc:
         raise ProblemError(f"{path}: line 1: not valid CSV ({exc})") from None
     header = [h.strip() for h in header]
-    for col in MEASURED_COLUMNS:
-        if col not in header:
-            raise ProblemError(f"{path}: line 1: column {col}: missing "
-                               f"(need {', '.join(MEASURED_COLUMNS)})")
-    dup = {h for h in header if header.count(h) > 1}
-    if dup:
-        raise ProblemError(f"{path}: line 1: column {sorted(dup)[0]}: appears more than once")
-    where = {c: header.index(c) for c in MEASURED_COLUMNS}
+    where = header_columns(path, header, MEASURED_COLUMNS, f"need {', '.join(MEASURED_COLUMNS)}")
     data: dict = {}
     line_of: dict = {}
     try:

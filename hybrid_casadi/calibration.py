@@ -149,7 +149,7 @@ def load_calibration_measured(path, n_cases: int) -> tuple[dict, list]:
     import csv
     import io
 
-    from .batch import MEASURED_COLUMNS, MEASURED_LIMIT, load_measured
+    from .batch import MEASURED_COLUMNS, MEASURED_LIMIT, header_columns, load_measured
 
     path = Path(path)
     try:
@@ -165,14 +165,7 @@ def load_calibration_measured(path, n_cases: int) -> tuple[dict, list]:
     if not present:
         return load_measured(path, n_cases), []
     need = (*MEASURED_COLUMNS, *CENTRELINE_COLUMNS)
-    for col in need:
-        if col not in header:
-            raise ProblemError(f"{path}: line 1: column {col}: missing (with centreline points "
-                               f"the header needs {', '.join(need)})")
-    dup = {h for h in header if header.count(h) > 1}
-    if dup:
-        raise ProblemError(f"{path}: line 1: column {sorted(dup)[0]}: appears more than once")
-    where = {c: header.index(c) for c in need}
+    where = header_columns(path, header, need, f"with centreline points the header needs {', '.join(need)}")
     tips: dict = {}
     line_of: dict = {}
     points: list = []
