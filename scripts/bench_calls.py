@@ -3,7 +3,7 @@ at the same moment (the machine is shared: absolute times are noisy, ratios less
 
 Rows (paper robot, problems/paper.toml, 20 intervals): warm full forward call (tube alone,
 sequential, coupled; `forward_result(warm=True)` on prepared problems), the stability test
-alone (the decision `judge`, and with the reported eigenvalue), its scaling to 80 and 320
+alone (the decision `judge`, and with the reported eigenvalue), its scaling to 80 and 300
 intervals, a 20-tension sweep per case (warm continuation), warm IK along a path, and with
 ``--processes`` a cold CLI forward process and the 24-case sequential batch (subprocesses).
 
@@ -142,7 +142,7 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=11)
     ap.add_argument("--processes", action="store_true", help="also the subprocess rows (slow)")
     ap.add_argument("--compare", help="directory of another checkout (holds hybrid_casadi/)")
-    ap.add_argument("--nodes", type=int, nargs="*", default=[80, 320],
+    ap.add_argument("--nodes", type=int, nargs="*", default=[80, 300],
                     help="interval counts of the stability scaling rows")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args(argv)
@@ -162,7 +162,7 @@ def main(argv=None) -> None:
     ]
     for nodes in args.nodes:
         extra = [*TUBE, f"solver.nodes={nodes}"]
-        k = 3 if nodes < 320 else 1
+        k = 3 if nodes < 300 else 1
         rows.append((f"stability_decision_tube_{nodes}", row_stability("tube", extra, False), k))
         rows.append((f"stability_with_eigenvalue_tube_{nodes}", row_stability("tube", extra, True), k))
     rows += [
