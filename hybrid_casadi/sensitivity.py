@@ -575,6 +575,245 @@ def jacobian_object(problem: Problem, model: str = "sequential", wrt=None) -> di
     return out
 
 
+# ---------------------------------------------------------------------- warm steps along a path
+class _Dense:
+    """A CasADi Function of dense outputs evaluated in place (`Function.buffer`): numpy inputs,
+    numpy outputs (copies; a matrix output reshaped from CasADi's column-major order)."""
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self.shapes = [fn.sparsity_out(i).shape for i in range(fn.n_out())]
+        if any(fn.nnz_out(i) != r * c for i, (r, c) in enumerate(self.shapes)):  # pragma: no cover
+            raise RuntimeError("sensitivity: _Dense needs dense outputs")
+        self.buf, self.eval = fn.buffer()
+        for i, a in enumerate(self.args):
+            self.buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self.buf.set_res(i, memoryview(r))
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        for buf, a in zip(self.args, args, strict=True):
+            buf[:] = a
+        self.eval()
+        return [r.reshape(c, n).T.copy() if c > 1 else r.copy()
+                for r, (n, c) in zip(self.res, self.shapes, strict=True)]
+
+
+def _cached(store: dict, fm, build):
+    entry = store.get(id(fm))
+    if entry is None or entry[0] is not fm:
+        entry = store[id(fm)] = (fm, build(fm))
+    return entry[1]
+
+
+_OUTPUT_FUNCTIONS: dict = {}
+
+
+def output_values(fm, x, p) -> np.ndarray:
+    """tip, tip_direction and tube_tip_proxy (the rows of `output_names`, SI) at the point
+    (x, p) of ``fm``'s NLP: the values `statics.result_object` reports, without the result."""
+    fn = _cached(_OUTPUT_FUNCTIONS, fm, lambda m: _Dense(ca.Function("out", [m.x_sym, m.p_sym],
+                                                                      [ca.densify(_output_expr(m))])))
+    return fn(np.asarray(x, float), np.asarray(p, float))[0]
+
+
+class _TubeNewton:
+    """The tube-alone KKT residual F_t(y, mu; p_t) = [grad_y (U_t / E_ref + mu^T c) ; c] and
+    its Jacobian K_t (the matrix of `sequential_sensitivity`, step 1), built once; ``lu``
+    keeps the last factorisation (reused by the next call while it converges fast)."""
+
+    def __init__(self, fm):
+        fn = _sequential_functions(fm)
+        tfm = fn.tfm
+        yt, pt = tfm.x_sym, tfm.p_sym
+        mu = ca.SX.sym("mu", fn.n_c)
+        ft = ca.vertcat(ca.gradient(tfm.f_sym + ca.dot(mu, tfm.g_sym), yt), tfm.g_sym)
+        self.residual = _Dense(ca.Function("tube_F", [yt, pt, mu], [ca.densify(ft)]))
+        self.matrix = _Buffered(ca.Function("tube_K", [yt, pt, mu], [ca.jacobian(ft, ca.vertcat(yt, mu))]))
+        mine, theirs = self.matrix.patterns[0], fn.tube.patterns[0]  # the gather order of K_t
+        if not all(np.array_equal(a, b) for a, b in zip(mine[:2], theirs[:2], strict=True)):  # pragma: no cover
+            raise RuntimeError("sensitivity: the tube's KKT pattern differs from the sensitivity's")
+        self.lu = None
+
+
+_TUBE_NEWTON: dict = {}
+
+NEWTON_TOL = 1e-12
+"""`tube_newton` and `chain_newton` stop when the largest KKT residual (dimensionless: energies
+in EI / L, lengths in L) is below this (IPOPT's tolerance here is 1e-10)."""
+
+
+def tube_newton(fm, y, mu, p_tube, tol: float = NEWTON_TOL, max_iter: int = 8):
+    """Newton's method on the tube alone's KKT system, F_t(y, mu; p_t) = 0 (the stationarity
+    of U_t on the kinematics c = 0, paper eq. 7; `sequential_sensitivity`, step 1).
+
+    ``fm`` is the sequential `ForwardModel`, (y, mu) a start (e.g. the last solution moved
+    by its sensitivity, a first-order predictor) and ``p_tube`` the tube's parameter vector.
+    The tube alone has only equality constraints, so a Newton step on the KKT system is
+    IPOPT's step without the barrier. The banded K_t is factorised as in
+    `sequential_sensitivity`; the factorisation of the last call (a nearby point) is reused
+    as long as each step cuts the residual at least tenfold (a chord step), else K_t is
+    factorised afresh at the current point. Returns (y, mu, steps, max |F_t|), or None when
+    the residual does not fall below ``tol`` within ``max_iter`` steps or grows (the caller
+    falls back to IPOPT). Newton finds any stationary point: stability is the caller's test.
+    """
+    fn = _sequential_functions(fm)
+    nt = _cached(_TUBE_NEWTON, fm, _TubeNewton)
+    z = np.concatenate([np.asarray(y, float), np.asarray(mu, float)])
+    ny, perm = fn.ny, fn.perm
+    p_tube = np.asarray(p_tube, float)
+    last, fresh = math.inf, False
+    for it in range(max_iter + 1):
+        F = nt.residual(z[:ny], p_tube, z[ny:])[0]
+        r = float(np.max(np.abs(F)))
+        if not math.isfinite(r):
+            return None
+        if r <= tol:
+            return z[:ny], z[ny:], it, r
+        if it == max_iter or (fresh and r > 0.5 * last):
+            return None  # not converging even with a fresh factorisation
+        if nt.lu is None or r > 0.1 * last:  # refactorise at the current point
+            K = nt.matrix(z[:ny], p_tube, z[ny:])[0]
+            K_p = sp.csc_matrix((K.data[fn.k_gather], fn.k_indices, fn.k_indptr), shape=K.shape)
+            try:
+                nt.lu = spla.splu(K_p, permc_spec="NATURAL")
+            except RuntimeError:
+                nt.lu = None
+                return None
+            fresh = True
+        else:
+            fresh = False
+        last = r
+        step = np.empty_like(z)
+        step[perm] = nt.lu.solve(-F[perm])
+        z = z + step
+    return None  # pragma: no cover - the loop returns
+
+
+class _ChainNewton:
+    """The chain's KKT residual on the fixed tube (the small NLP of `ForwardModel.chain_solve`):
+    grad_z (U_c / E_ref + lambda^T g_c), the rows g_c, the energy U_c / E_ref and the KKT
+    matrix d[grad_z ; g_c]/d(z, lambda) (`sequential_sensitivity`'s K_c), built once."""
+
+    def __init__(self, fm):
+        fn = _sequential_functions(fm)
+        xs = fm.x_sym
+        z = ca.vertcat(*[xs[int(i)] for i in fn.z_idx])
+        rows = ca.vertcat(fm.g_sym[fm.eq_rows], fm.g_sym[fm.ineq_rows])
+        lam = ca.SX.sym("lam", rows.numel())
+        grad = ca.gradient(fm.f_sym + ca.dot(lam, rows), z)
+        self.residual = _Dense(ca.Function("chain_F", [xs, fm.p_sym, lam],
+                                           [ca.densify(grad), ca.densify(rows), ca.densify(fm.f_sym)]))
+        self.matrix = _Dense(ca.Function("chain_K", [xs, fm.p_sym, lam],
+                                         [ca.densify(ca.jacobian(ca.vertcat(grad, rows), ca.vertcat(z, lam)))]))
+
+
+_CHAIN_NEWTON: dict = {}
+
+
+def chain_newton(fm, x, p, lam_chain, tol: float = NEWTON_TOL, max_iter: int = 8):
+    """Newton's method on the chain's KKT system on the fixed tube of ``x`` with the active set
+    held: the equality rows and the inequality (contact) rows strictly active in ``lam_chain``
+    (the last solution's chain multipliers, [equality rows ; inequality rows], IPOPT's signs:
+    lambda < 0 on a closed contact g >= 0) are kept, the others have lambda = 0.
+
+    At the converged point the held active set is checked as the KKT conditions ask: every
+    open contact has g >= 0 and every closed one lambda <= 0; a contact that would open or
+    close (the active set changes) returns None, as does no convergence (the caller then
+    solves the chain's NLP by IPOPT, which finds the new active set). Returns (chain
+    variables z, multipliers lambda, energy U_c / E_ref, steps, max residual) or None.
+    """
+    fn = _sequential_functions(fm)
+    cn = _cached(_CHAIN_NEWTON, fm, _ChainNewton)
+    x = np.array(x, float)
+    p = np.asarray(p, float)
+    lam = np.array(lam_chain, float)
+    n_eq, nz = fn.n_eq, fn.nz
+    ineq = np.arange(n_eq, lam.size)
+    closed = ineq[lam[ineq] < -ACTIVE_LAMBDA]
+    opened = np.setdiff1d(ineq, closed)
+    lam[opened] = 0.0
+    held = np.concatenate([np.arange(n_eq), closed]).astype(int)
+    keep = np.concatenate([np.arange(nz), nz + held]).astype(int)
+    last = math.inf
+    for it in range(max_iter + 1):
+        grad, g, f = cn.residual(x, p, lam)
+        F = np.concatenate([grad, g[held]])
+        r = float(np.max(np.abs(F)))
+        if not math.isfinite(r) or r > 10.0 * last:
+            return None
+        if r <= tol:
+            if np.any(g[opened] < -tol) or np.any(lam[closed] > 0.0):
+                return None  # the active set changed: IPOPT decides
+            return x[fn.z_idx], lam, float(f[0]), it, r
+        if it == max_iter:
+            return None
+        last = r
+        K = cn.matrix(x, p, lam)[0][np.ix_(keep, keep)]
+        try:
+            step = np.linalg.solve(K, -F)
+        except np.linalg.LinAlgError:
+            return None
+        x[fn.z_idx] += step[:nz]
+        lam[held] += step[nz:]
+    return None  # pragma: no cover - the loop returns
+
+
+def sequential_warm_step(problem: Problem, fm, nodes_s, rep, x_start=None, newton: bool = True):
+    """The sequential equilibrium at ``problem``'s parameters, warm from a solved nearby point.
+
+    ``rep`` is the last report of the sequential ``fm`` (from `statics.solve_forward` or this
+    function: it carries the chain's multipliers), ``x_start`` a start for the NLP variables
+    (default ``rep.x``; a first-order predictor ``rep.x + dx dw`` from `Sensitivity.dx`). The
+    tube alone is solved by `tube_newton` (``newton=False``: IPOPT warm from the start and its
+    multipliers mu), then the chain on it by its small NLP warm from ``rep``'s chain
+    multipliers (`ForwardModel.chain_solve`; with ``newton``, first `chain_newton` on the last
+    active set, IPOPT only when the active set changes), combined as
+    `ForwardModel.sequential_report` does. Returns (report, parameter vector, tube
+    iterations, chain iterations) or None when a solve fails (the caller re-solves cold).
+    Neither stability nor the discretisation error is judged here (`ForwardModel.judge`,
+    `statics.discretisation_error`).
+    """
+    from .solve import SolveReport
+
+    fn = _sequential_functions(fm)
+    tfm = fn.tfm
+    x0 = np.array(rep.x if x_start is None else x_start, float)
+    p_tube = tfm.parameters(problem, nodes_s)
+    p = fm.parameters(problem, nodes_s)
+    ny = fn.ny
+    if newton:
+        out = tube_newton(fm, x0[:ny], x0[fn.lam_slice], p_tube)
+        if out is None:
+            return None
+        y, mu, iterations, residual = out
+        tube_rep = SolveReport(x=y, lam_g=mu, lam_x=np.zeros(ny), f=math.nan, success=True,
+                               status="Newton", iterations=iterations, seconds=0.0, max_violation=residual)
+    else:
+        tube_rep = tfm.nlp.solve(x0[:ny], p_tube, lam_g0=x0[fn.lam_slice], lam_x0=np.zeros(ny))
+        if not tube_rep.success:
+            return None
+    x0[:ny] = tube_rep.x
+    x0[fn.lam_slice] = tube_rep.lam_g
+    chain_rep = None
+    if newton:
+        out = chain_newton(fm, x0, p, rep.chain_lam_g)
+        if out is not None:
+            z, lam, f, iterations, residual = out
+            chain_rep = SolveReport(x=z, lam_g=lam, lam_x=np.zeros(z.size), f=f, success=True,
+                                    status="Newton", iterations=iterations, seconds=0.0, max_violation=residual)
+    if chain_rep is None:
+        chain_rep = fm.chain_solve(x0, p, lam_chain0=rep.chain_lam_g, lam_x0=rep.chain_lam_x)
+        if not chain_rep.success:
+            return None
+    out_rep = fm.sequential_report(x0, p, tube_rep, chain_rep)
+    if not out_rep.success or out_rep.max_violation > 1e-8:
+        return None
+    return out_rep, p, tube_rep.iterations, chain_rep.iterations
+
+
 # ---------------------------------------------------------------------- result object
 from .results import ForwardResult, Result  # noqa: E402 - after the numerics, as in the API
 

@@ -1,23 +1,32 @@
 """Closed-loop resolved-rate control of the distal ball (issue 13), with model mismatch on purpose.
 
-Plant: the coupled model (the chain loads the tube), solved warm at each step. Controller: the
-sequential model's tip Jacobian d tip / d (tension, base rotation, insertion) at the commanded
-inputs (a warm sequential solve + the KKT sensitivity, `hybrid_casadi.sensitivity`), damped
-least squares towards the next waypoint:
+Plant: the coupled model (the chain loads the tube), re-solved warm by IPOPT at each step and
+judged stable at each step (`ForwardModel.judge`: the plant's stability is part of its
+physics). Controller: the sequential model's tip Jacobian d tip / d (tension, base rotation,
+insertion) at the commanded inputs, from its equilibrium followed along the commanded inputs
+(`sensitivity.sequential_warm_step`: a first-order predictor x + dx dw from the last
+Jacobian, Newton on the tube alone's KKT system, the chain's small NLP warm) and the KKT
+sensitivity (`sensitivity.sensitivity_at`), damped least squares towards the next waypoint:
 
     du = J^T (J J^T + lambda^2 I)^{-1} (x_goal(k + 1) - x_plant(k))
 
-Paths: a circle of 10 mm diameter in the front plane (x-y) around the start tip, then a 10 mm
-line along y. Writes docs/control_demo.png and prints the tracking errors and the loop rate.
+Paths: a circle of 10 mm diameter in the front plane (x-y) through the start tip, then a 10 mm
+line along y. Writes the figure (path, tracking error, inputs, time per step), a JSON summary
+and a CSV of every step (units in the column names), and prints the tracking errors and the
+loop rates:
 
-    PYTHONPATH=. python scripts/control_demo.py [--steps 40] [--out docs/control_demo.png]
+    PYTHONPATH=. python scripts/control_demo.py [--steps 30] [--out docs/control_demo.png]
+        [--data DIR] [--no-predictor] [--ipopt-tube] [--stability-every N]
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
+import json
 import os
 import time
+from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -25,100 +34,277 @@ import numpy as np  # noqa: E402
 
 import hybrid_casadi as hc  # noqa: E402
 from hybrid_casadi import sensitivity as S  # noqa: E402
-from hybrid_casadi.statics import solve_forward  # noqa: E402
+from hybrid_casadi.statics import discretisation_error, solve_forward  # noqa: E402
 
 NAMES = ["tube.tendons.0.tension", "tube.base_rotation", "insertion"]
+UNITS = ["N", "rad", "m"]
 
 
-class Model:
-    """One model solved warm along a path (raw warm IPOPT re-solves of the same NLP)."""
+class Controller:
+    """The sequential model's equilibrium followed along the commanded inputs, and its Jacobian.
 
-    def __init__(self, problem, model):
-        self.model = model
-        self.fm, self.rep, p, self.nodes_s = solve_forward(problem, model, refine=False)
+    ``predictor``: start each warm step from x + dx dw (`Sensitivity.dx` at the last point);
+    ``newton``: the tube alone by `sensitivity.tube_newton` (else IPOPT); ``stability_every``:
+    judge the model's equilibrium every that many steps (0: only at the start)."""
 
-    def solve(self, problem):
-        p = self.fm.parameters(problem, self.nodes_s)
-        rep = self.fm.nlp.solve(self.rep.x, p, lam_g0=self.rep.lam_g, lam_x0=self.rep.lam_x)
-        if not rep.success:  # fall back to the full cold sequence
-            self.fm, rep, p, self.nodes_s = solve_forward(problem, self.model, refine=False)
-        self.rep, self.p = rep, p
-        return rep
+    def __init__(self, problem, predictor: bool = True, newton: bool = True, stability_every: int = 1):
+        self.fm, self.rep, self.p, self.nodes_s = solve_forward(problem, "sequential", refine=False)
+        self.predictor, self.newton, self.every = predictor, newton, stability_every
+        self.sens = S.sensitivity_at(problem, self.fm, self.rep.x, self.p, self.rep.lam_g, NAMES)
+        self.u = np.array([S.value_of(problem, n) for n in NAMES])
+        self.steps = self.fallbacks = 0
+        self.stable = bool(self.rep.stable)
+        self.discretisation = [float(self.rep.discretisation_error)]
+        self.timing: dict[str, float] = {}
+        self.iterations = (0, 0)
 
-    def tip(self):
-        return np.asarray(S._functions(self.fm).out(self.rep.x, self.p)[0]).ravel()[:3]
+    def jacobian(self) -> np.ndarray:
+        """d tip / d inputs (3 x 3, SI) at the current point."""
+        return self.sens.matrix[:3]
 
-    def jacobian(self, problem):
-        return S.sensitivity_at(problem, self.fm, self.rep.x, self.p, self.rep.lam_g, NAMES).matrix[:3]
+    def move_to(self, problem, u: np.ndarray) -> None:
+        """Follow the equilibrium to the inputs ``u`` (``problem`` carries them), then its Jacobian."""
+        t = {}
+        t0 = time.perf_counter()
+        du = u - self.u
+        start = self.rep.x + self.sens.dx @ du if self.predictor else self.rep.x
+        out = S.sequential_warm_step(problem, self.fm, self.nodes_s, self.rep, start, newton=self.newton)
+        t1 = time.perf_counter()
+        t["ctrl_solve"] = t1 - t0
+        if out is None:  # a warm step failed: the full cold sequence
+            self.fallbacks += 1
+            self.fm, self.rep, self.p, self.nodes_s = solve_forward(problem, "sequential", refine=False)
+            self.iterations = (-1, -1)
+        else:
+            self.rep, self.p, *self.iterations = out
+        self.steps += 1
+        t2 = time.perf_counter()
+        if self.every and self.steps % self.every == 0:
+            self.fm.judge(self.rep, self.p)
+            self.stable = self.stable and bool(self.rep.stable)
+        t3 = time.perf_counter()
+        t["ctrl_stability"] = t3 - t2
+        self.sens = S.sensitivity_at(problem, self.fm, self.rep.x, self.p, self.rep.lam_g, NAMES)
+        t["ctrl_jacobian"] = time.perf_counter() - t3
+        self.u = u.copy()
+        self.timing = t
+
+    def finish(self) -> None:
+        self.discretisation.append(float(discretisation_error(self.fm, self.rep.x, self.p, self.nodes_s)))
 
 
-def run(path: np.ndarray, problem, damping: float = 1e-3) -> dict:
-    plant, ctrl = Model(problem, "coupled"), Model(problem, "sequential")
-    u = np.array([S.value_of(problem, n) for n in NAMES])
-    tips, inputs, errors, t_ctrl, t_plant = [], [], [], [], []
-    pr = problem
-    plant.solve(pr)
-    for goal in path:
+class Plant:
+    """The coupled model re-solved warm by IPOPT at each step and judged stable at each step.
+
+    ``predictor``: start from x + (dx dw) on the variables the coupled model shares with the
+    sequential one (the tube and the chain's dipoles and extended balls), with the
+    controller's dx: the sequential model's sensitivity, a cheap approximation of the plant's."""
+
+    def __init__(self, problem, predictor: bool = True):
+        self.fm, self.rep, self.p, self.nodes_s = solve_forward(problem, "coupled", refine=False)
+        self.predictor = predictor
+        self.fallbacks = 0
+        self.stable_steps = 0
+        self.discretisation = [float(self.rep.discretisation_error)]
+        self.shared = None
+        self.iterations = 0
+
+    def tip(self) -> np.ndarray:
+        return S.output_values(self.fm, self.rep.x, self.p)[:3]
+
+    def move_to(self, problem, du: np.ndarray, ctrl: Controller) -> float:
+        """Apply the inputs of ``problem`` (``du``: the change); returns the seconds taken."""
+        t0 = time.perf_counter()
+        fm, last = self.fm, self.rep
+        if self.shared is None:  # the blocks both models have at the same place
+            self.shared = np.concatenate([np.arange(fm.var.size)[fm.var.slice(n)]
+                                          for n, b in fm.var.blocks.items() if ctrl.fm.var.blocks.get(n) == b])
+        x0 = last.x.copy()
+        if self.predictor:
+            x0[self.shared] += ctrl.sens.dx[self.shared] @ du
+        p = fm.parameters(problem, self.nodes_s)
+        rep = fm.nlp.solve(x0, p, lam_g0=last.lam_g, lam_x0=last.lam_x)
+        if rep.success:
+            fm.judge(rep, p)
+        else:  # the warm start failed: solve_forward's own warm path, then cold
+            self.fallbacks += 1
+            self.fm, rep, p, self.nodes_s = solve_forward(problem, "coupled", warm=True, refine=False)
+        self.rep, self.p, self.iterations = rep, p, rep.iterations
+        self.stable_steps += bool(rep.stable)
+        return time.perf_counter() - t0
+
+    def finish(self) -> None:
+        self.discretisation.append(float(discretisation_error(self.fm, self.rep.x, self.p, self.nodes_s)))
+
+
+def run(path: np.ndarray, problem, damping: float = 1e-3, predictor: bool = True, newton: bool = True,
+        stability_every: int = 1) -> dict:
+    """Track ``path`` (n x 3, m) from ``problem``'s inputs; every step's record (SI units)."""
+    plant = Plant(problem, predictor)
+    ctrl = Controller(problem, predictor, newton, stability_every)
+    u = ctrl.u.copy()
+    rows = []
+    for k, goal in enumerate(path):
         x = plant.tip()
         t0 = time.perf_counter()
-        ctrl.solve(pr)
-        J = ctrl.jacobian(pr)
+        J = ctrl.jacobian()
         du = J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(3), goal - x)
-        t_ctrl.append(time.perf_counter() - t0)
-        u = u + du
-        u[0] = max(u[0], 0.0)  # a tendon only pulls
-        pr = S.with_parameters(problem, dict(zip(NAMES, u, strict=True)))
-        t0 = time.perf_counter()
-        plant.solve(pr)
-        t_plant.append(time.perf_counter() - t0)
-        tips.append(plant.tip())
-        inputs.append(u.copy())
-        errors.append(float(np.linalg.norm(tips[-1] - goal)))
-    return {"tips": np.array(tips), "inputs": np.array(inputs), "errors": np.array(errors),
-            "t_ctrl": np.array(t_ctrl), "t_plant": np.array(t_plant)}
+        u_new = u + du
+        u_new[0] = max(u_new[0], 0.0)  # a tendon only pulls
+        pr = S.with_parameters(problem, dict(zip(NAMES, u_new, strict=True)))
+        t_law = time.perf_counter() - t0
+        t_plant = plant.move_to(pr, u_new - u, ctrl)
+        ctrl.move_to(pr, u_new)
+        u = u_new
+        tip = plant.tip()
+        t = ctrl.timing
+        rows.append({"step": k, "goal": goal.copy(), "tip": tip, "inputs": u.copy(),
+                     "error": float(np.linalg.norm(tip - goal)),
+                     "t_law": t_law, "t_plant": t_plant, **t,
+                     "t_ctrl": t_law + sum(t.values()),
+                     "plant_iterations": plant.iterations, "plant_stable": bool(plant.rep.stable),
+                     "ctrl_tube_iterations": ctrl.iterations[0], "ctrl_chain_iterations": ctrl.iterations[1]})
+    plant.finish()
+    ctrl.finish()
+    return {"rows": rows, "plant": plant, "ctrl": ctrl, "path": path}
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=40)
-    ap.add_argument("--out", default="docs/control_demo.png")
-    args = ap.parse_args()
-    problem = hc.load_problem("problems/paper.toml", {"tube.tendons.0.tension": 3.924})
-    start = hc.forward(problem, model="coupled").tip
-    th = np.linspace(0, 2 * np.pi, args.steps + 1)[1:]
+def summary(name: str, r: dict) -> dict:
+    rows = r["rows"][1:]  # the first step builds the Newton functions
+    mean = {k: float(np.mean([row[k] for row in rows])) for k in
+            ("t_law", "ctrl_solve", "ctrl_stability", "ctrl_jacobian", "t_ctrl", "t_plant",
+             "plant_iterations", "ctrl_tube_iterations", "ctrl_chain_iterations")}
+    err = np.array([row["error"] for row in r["rows"]])
+    plant, ctrl = r["plant"], r["ctrl"]
+    return {
+        "path": name, "steps": len(r["rows"]),
+        "tracking_error_mean_m": float(err.mean()), "tracking_error_max_m": float(err.max()),
+        "tracking_error_last_m": float(err[-1]),
+        "controller_seconds_per_step": mean["t_ctrl"],
+        "controller_steps_per_second": 1.0 / mean["t_ctrl"],
+        "controller_breakdown_seconds": {k: mean[k] for k in ("t_law", "ctrl_solve", "ctrl_stability",
+                                                              "ctrl_jacobian")},
+        "plant_seconds_per_step": mean["t_plant"],
+        "loop_steps_per_second": 1.0 / (mean["t_ctrl"] + mean["t_plant"]),
+        "plant_ipopt_iterations_mean": mean["plant_iterations"],
+        "controller_tube_iterations_mean": mean["ctrl_tube_iterations"],
+        "controller_chain_iterations_mean": mean["ctrl_chain_iterations"],
+        "plant_stable_every_step": plant.stable_steps == len(r["rows"]),
+        "controller_stable": ctrl.stable,
+        "fallbacks": {"plant": plant.fallbacks, "controller": ctrl.fallbacks},
+        "discretisation_error_m": {"plant": plant.discretisation, "controller": ctrl.discretisation},
+        "final_inputs": dict(zip([f"{n} [{u}]" for n, u in zip(NAMES, UNITS, strict=True)],
+                                 map(float, r["rows"][-1]["inputs"]), strict=True)),
+        "final_plant_tip_m": [float(v) for v in r["rows"][-1]["tip"]],
+    }
+
+
+def paths(start: np.ndarray, steps: int) -> dict[str, np.ndarray]:
+    """The circle (10 mm diameter, front plane x-y, through the start) and the 10 mm line along y (m)."""
+    th = np.linspace(0, 2 * np.pi, steps + 1)[1:]
     circle = start + 5e-3 * np.stack([np.cos(th) - 1, np.sin(th), 0 * th], 1)
-    line = start + np.stack([0 * th, np.linspace(0, 10e-3, args.steps), 0 * th], 1)
-    results = {}
-    for name, path in (("circle", circle), ("line", line)):
-        r = run(path, problem)
-        results[name] = (path, r)
-        per = r["t_ctrl"][1:].mean() if len(r["t_ctrl"]) > 1 else r["t_ctrl"].mean()
-        print(f"{name}: tracking error mean {r['errors'].mean() * 1e3:.3f} mm, max {r['errors'].max() * 1e3:.3f} mm, "
-              f"last {r['errors'][-1] * 1e3:.3f} mm; controller (sequential warm solve + Jacobian) "
-              f"{per * 1e3:.1f} ms/step = {1 / per:.1f} steps/s; plant (coupled warm solve) "
-              f"{r['t_plant'][1:].mean() * 1e3:.1f} ms/step; loop {1 / (per + r['t_plant'][1:].mean()):.1f} steps/s")
+    line = start + np.stack([0 * th, np.linspace(0, 10e-3, steps), 0 * th], 1)
+    return {"circle": circle, "line": line}
+
+
+def write_csv(path: Path, results: dict) -> None:
+    cols = (["path", "step"] + [f"goal_{c} [m]" for c in "xyz"] + [f"tip_{c} [m]" for c in "xyz"]
+            + [f"{n} [{u}]" for n, u in zip(NAMES, UNITS, strict=True)]
+            + ["error [m]", "controller [s]", "controller_solve [s]", "controller_stability [s]",
+               "controller_jacobian [s]", "plant [s]", "plant_ipopt_iterations", "plant_stable",
+               "controller_tube_newton_iterations", "controller_chain_ipopt_iterations"])
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for name, r in results.items():
+            for row in r["rows"]:
+                w.writerow([name, row["step"], *row["goal"], *row["tip"], *row["inputs"], row["error"],
+                            row["t_ctrl"], row["ctrl_solve"], row["ctrl_stability"], row["ctrl_jacobian"],
+                            row["t_plant"], row["plant_iterations"], int(row["plant_stable"]),
+                            row["ctrl_tube_iterations"], row["ctrl_chain_iterations"]])
+
+
+def plot(results: dict, out: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(2, 3, figsize=(13, 7))
-    for row, (name, (path, r)) in enumerate(results.items()):
-        ax[row, 0].plot(path[:, 0] * 1e3, path[:, 1] * 1e3, "k--", label="goal")
-        ax[row, 0].plot(r["tips"][:, 0] * 1e3, r["tips"][:, 1] * 1e3, "o-", ms=3, label="plant (coupled)")
-        ax[row, 0].set(xlabel="x [mm]", ylabel="y [mm]", title=f"{name}: front plane", aspect="equal")
-        ax[row, 0].legend(fontsize=8)
-        ax[row, 1].semilogy(r["errors"] * 1e3)
+    fig, ax = plt.subplots(2, 4, figsize=(17, 7.5))
+    for row, (name, r) in enumerate(results.items()):
+        path = r["path"]
+        tips = np.array([x["tip"] for x in r["rows"]])
+        inputs = np.array([x["inputs"] for x in r["rows"]])
+        a = ax[row, 0]
+        a.plot(path[:, 0] * 1e3, path[:, 1] * 1e3, "k--", label="goal")
+        a.plot(tips[:, 0] * 1e3, tips[:, 1] * 1e3, "o-", ms=3, label="plant (coupled)")
+        a.set(xlabel="x [mm]", ylabel="y [mm]", title=f"{name}: front plane", aspect="equal")
+        a.legend(fontsize=8)
+        ax[row, 1].semilogy([x["error"] * 1e3 for x in r["rows"]])
         ax[row, 1].set(xlabel="step", ylabel="|tip - goal| [mm]", title="tracking error")
-        for k, (nm, unit) in enumerate(zip(NAMES, ("N", "rad", "m"), strict=True)):
-            v = r["inputs"][:, k]
+        for k, (nm, unit) in enumerate(zip(NAMES, UNITS, strict=True)):
+            v = inputs[:, k]
             ax[row, 2].plot((v - v[0]) / (np.ptp(v) or 1), label=f"{nm} ({np.ptp(v):.3g} {unit} range)")
         ax[row, 2].set(xlabel="step", ylabel="input, normalised change", title="inputs")
         ax[row, 2].legend(fontsize=7)
-    fig.suptitle("resolved-rate control: sequential-model Jacobian, coupled-model plant")
+        a = ax[row, 3]
+        steps = np.arange(len(r["rows"]))
+        parts = [("ctrl_solve", "controller: warm solve"), ("ctrl_stability", "controller: stability"),
+                 ("ctrl_jacobian", "controller: Jacobian"), ("t_plant", "plant: IPOPT + stability")]
+        bottom = np.zeros(len(steps))
+        for key, label in parts:
+            v = np.array([x[key] for x in r["rows"]]) * 1e3
+            a.bar(steps, v, bottom=bottom, label=label, width=0.8)
+            bottom += v
+        a.axhline(10.0, color="k", lw=0.8, ls=":", label="10 ms (100 steps/s)")
+        a.set(xlabel="step", ylabel="time [ms]", title="time per step", ylim=(0, np.percentile(bottom, 95) * 1.3))
+        a.legend(fontsize=7)
+    fig.suptitle("resolved-rate control: sequential-model Jacobian (controller), coupled-model plant")
     fig.tight_layout()
-    fig.savefig(args.out, dpi=110)
+    fig.savefig(out, dpi=100)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=30)
+    ap.add_argument("--out", default="docs/control_demo.png", help="the figure")
+    ap.add_argument("--data", default=None, help="directory for control_demo.json and control_demo.csv")
+    ap.add_argument("--no-predictor", action="store_true", help="warm starts from the last solution")
+    ap.add_argument("--ipopt-tube", action="store_true", help="the controller's tube by IPOPT, not Newton")
+    ap.add_argument("--stability-every", type=int, default=1,
+                    help="judge the controller's equilibrium every N steps (0: only at the start)")
+    args = ap.parse_args()
+    problem = hc.load_problem("problems/paper.toml", {"tube.tendons.0.tension": 3.924})
+    start = hc.forward(problem, model="coupled").tip
+    results, summaries = {}, []
+    for name, path in paths(np.asarray(start), args.steps).items():
+        r = run(path, problem, predictor=not args.no_predictor, newton=not args.ipopt_tube,
+                stability_every=args.stability_every)
+        results[name] = r
+        s = summary(name, r)
+        summaries.append(s)
+        b = s["controller_breakdown_seconds"]
+        print(f"{name}: tracking error mean {s['tracking_error_mean_m'] * 1e3:.3f} mm, max "
+              f"{s['tracking_error_max_m'] * 1e3:.3f} mm, last {s['tracking_error_last_m'] * 1e3:.3f} mm; "
+              f"controller {s['controller_seconds_per_step'] * 1e3:.2f} ms/step = "
+              f"{s['controller_steps_per_second']:.0f} steps/s (solve {b['ctrl_solve'] * 1e3:.2f}, stability "
+              f"{b['ctrl_stability'] * 1e3:.2f}, Jacobian {b['ctrl_jacobian'] * 1e3:.2f} ms; tube Newton "
+              f"{s['controller_tube_iterations_mean']:.1f}, chain IPOPT {s['controller_chain_iterations_mean']:.1f} "
+              f"iterations); plant {s['plant_seconds_per_step'] * 1e3:.2f} ms/step "
+              f"({s['plant_ipopt_iterations_mean']:.1f} IPOPT iterations); loop "
+              f"{s['loop_steps_per_second']:.0f} steps/s; fallbacks {s['fallbacks']}")
+    plot(results, args.out)
     print(f"wrote {args.out}")
+    if args.data:
+        d = Path(args.data)
+        d.mkdir(parents=True, exist_ok=True)
+        meta = {"units": {"length": "m", "time": "s", "inputs": dict(zip(NAMES, UNITS, strict=True))},
+                "damping": 1e-3, "predictor": not args.no_predictor, "tube_newton": not args.ipopt_tube,
+                "stability_every": args.stability_every, "load_average_1min": os.getloadavg()[0],
+                "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "paths": summaries}
+        (d / "control_demo.json").write_text(json.dumps(meta, indent=1))
+        write_csv(d / "control_demo.csv", results)
+        print(f"wrote {d / 'control_demo.json'} and {d / 'control_demo.csv'}")
 
 
 if __name__ == "__main__":
