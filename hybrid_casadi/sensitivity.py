@@ -34,6 +34,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+import time
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -759,6 +760,42 @@ def chain_newton(fm, x, p, lam_chain, tol: float = NEWTON_TOL, max_iter: int = 8
         x[fn.z_idx] += step[:nz]
         lam[held] += step[nz:]
     return None  # pragma: no cover - the loop returns
+
+
+STEP_IPOPT = {"ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0}
+"""IPOPT options of `step_solve` on top of `CompiledNLP`'s warm ones: MUMPS without its
+scaling, which a warm step from a converged neighbour does not need (the coupled plant of
+scripts/control_demo.py: 3 iterations either way, about 15 % less time, the same answers to
+1e-14 m; docs/sensitivity.md)."""
+
+_STEP_SOLVERS: dict = {}
+
+
+def step_solve(nlp, x0, p, lam_g0, lam_x0):
+    """One warm IPOPT solve of a `CompiledNLP` for a small step along a path (a control loop):
+    its warm options (capped at `solve.WARM_MAX_ITER` iterations) plus `STEP_IPOPT`, its own
+    derivative functions, the same `SolveReport`. The solver is built once per NLP."""
+    from . import interrupts
+    from .solve import SUCCESS, SolveReport
+
+    entry = _STEP_SOLVERS.get(id(nlp))
+    if entry is None or entry[0] is not nlp:
+        options = nlp._kind_options("warm")
+        options.update(STEP_IPOPT)
+        entry = _STEP_SOLVERS[id(nlp)] = (nlp, ca.nlpsol("solver_step", "ipopt", nlp._nlp, options))
+    solver = entry[1]
+    t0 = time.perf_counter()
+    sol = solver(x0=x0, p=p, lbg=nlp.lbg, ubg=nlp.ubg, lam_g0=lam_g0, lam_x0=lam_x0)
+    seconds = time.perf_counter() - t0
+    interrupts.check()  # CasADi swallows a KeyboardInterrupt raised inside IPOPT
+    stats = solver.stats()
+    g = np.asarray(sol["g"]).ravel()
+    viol = np.maximum(nlp.lbg - g, 0) + np.maximum(g - nlp.ubg, 0)
+    return SolveReport(x=np.asarray(sol["x"]).ravel(), lam_g=np.asarray(sol["lam_g"]).ravel(),
+                       lam_x=np.asarray(sol["lam_x"]).ravel(), f=float(sol["f"]),
+                       success=stats["return_status"] in SUCCESS, status=stats["return_status"],
+                       iterations=int(stats.get("iter_count", -1)), seconds=seconds,
+                       max_violation=float(viol.max()) if viol.size else 0.0)
 
 
 def sequential_warm_step(problem: Problem, fm, nodes_s, rep, x_start=None, newton: bool = True):

@@ -16,7 +16,8 @@ and a CSV of every step (units in the column names), and prints the tracking err
 loop rates:
 
     PYTHONPATH=. python scripts/control_demo.py [--steps 30] [--out docs/control_demo.png]
-        [--data DIR] [--no-predictor] [--ipopt-tube] [--stability-every N]
+        [--data docs] [--no-predictor] [--no-newton] [--plant-predictor] [--plain-ipopt]
+        [--stability-every N]
 """
 
 from __future__ import annotations
@@ -98,11 +99,13 @@ class Plant:
 
     ``predictor``: start from x + (dx dw) on the variables the coupled model shares with the
     sequential one (the tube and the chain's dipoles and extended balls), with the
-    controller's dx: the sequential model's sensitivity, a cheap approximation of the plant's."""
+    controller's dx: the sequential model's sensitivity, a cheap approximation of the plant's
+    (measured: IPOPT takes 3 iterations with it or without, so it is off by default).
+    ``step_options``: IPOPT with `sensitivity.STEP_IPOPT` (`sensitivity.step_solve`)."""
 
-    def __init__(self, problem, predictor: bool = True):
+    def __init__(self, problem, predictor: bool = True, step_options: bool = True):
         self.fm, self.rep, self.p, self.nodes_s = solve_forward(problem, "coupled", refine=False)
-        self.predictor = predictor
+        self.predictor, self.step_options = predictor, step_options
         self.fallbacks = 0
         self.stable_steps = 0
         self.discretisation = [float(self.rep.discretisation_error)]
@@ -123,7 +126,10 @@ class Plant:
         if self.predictor:
             x0[self.shared] += ctrl.sens.dx[self.shared] @ du
         p = fm.parameters(problem, self.nodes_s)
-        rep = fm.nlp.solve(x0, p, lam_g0=last.lam_g, lam_x0=last.lam_x)
+        if self.step_options:  # the warm solver with `sensitivity.STEP_IPOPT`
+            rep = S.step_solve(fm.nlp, x0, p, last.lam_g, last.lam_x)
+        else:
+            rep = fm.nlp.solve(x0, p, lam_g0=last.lam_g, lam_x0=last.lam_x)
         if rep.success:
             fm.judge(rep, p)
         else:  # the warm start failed: solve_forward's own warm path, then cold
@@ -138,23 +144,28 @@ class Plant:
 
 
 def run(path: np.ndarray, problem, damping: float = 1e-3, predictor: bool = True, newton: bool = True,
-        stability_every: int = 1) -> dict:
-    """Track ``path`` (n x 3, m) from ``problem``'s inputs; every step's record (SI units)."""
-    plant = Plant(problem, predictor)
+        stability_every: int = 1, plant_predictor: bool = False, step_options: bool = True) -> dict:
+    """Track ``path`` (n x 3, m) from ``problem``'s inputs; every step's record (SI units).
+    ``predictor``, ``newton``, ``stability_every``: the `Controller`'s; ``plant_predictor``,
+    ``step_options``: the `Plant`'s."""
+    plant = Plant(problem, plant_predictor, step_options)
     ctrl = Controller(problem, predictor, newton, stability_every)
     u = ctrl.u.copy()
     rows = []
     for k, goal in enumerate(path):
         x = plant.tip()
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         J = ctrl.jacobian()
         du = J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(3), goal - x)
         u_new = u + du
         u_new[0] = max(u_new[0], 0.0)  # a tendon only pulls
         pr = S.with_parameters(problem, dict(zip(NAMES, u_new, strict=True)))
         t_law = time.perf_counter() - t0
+        c1 = time.thread_time()
         t_plant = plant.move_to(pr, u_new - u, ctrl)
+        c2 = time.thread_time()
         ctrl.move_to(pr, u_new)
+        c3 = time.thread_time()
         u = u_new
         tip = plant.tip()
         t = ctrl.timing
@@ -162,6 +173,7 @@ def run(path: np.ndarray, problem, damping: float = 1e-3, predictor: bool = True
                      "error": float(np.linalg.norm(tip - goal)),
                      "t_law": t_law, "t_plant": t_plant, **t,
                      "t_ctrl": t_law + sum(t.values()),
+                     "cpu_ctrl": (c1 - c0) + (c3 - c2), "cpu_plant": c2 - c1,
                      "plant_iterations": plant.iterations, "plant_stable": bool(plant.rep.stable),
                      "ctrl_tube_iterations": ctrl.iterations[0], "ctrl_chain_iterations": ctrl.iterations[1]})
     plant.finish()
@@ -173,7 +185,7 @@ def summary(name: str, r: dict) -> dict:
     rows = r["rows"][1:]  # the first step builds the Newton functions
     mean = {k: float(np.mean([row[k] for row in rows])) for k in
             ("t_law", "ctrl_solve", "ctrl_stability", "ctrl_jacobian", "t_ctrl", "t_plant",
-             "plant_iterations", "ctrl_tube_iterations", "ctrl_chain_iterations")}
+             "cpu_ctrl", "cpu_plant", "plant_iterations", "ctrl_tube_iterations", "ctrl_chain_iterations")}
     err = np.array([row["error"] for row in r["rows"]])
     plant, ctrl = r["plant"], r["ctrl"]
     return {
@@ -186,6 +198,7 @@ def summary(name: str, r: dict) -> dict:
                                                               "ctrl_jacobian")},
         "plant_seconds_per_step": mean["t_plant"],
         "loop_steps_per_second": 1.0 / (mean["t_ctrl"] + mean["t_plant"]),
+        "cpu_seconds_per_step": {"controller": mean["cpu_ctrl"], "plant": mean["cpu_plant"]},
         "plant_ipopt_iterations_mean": mean["plant_iterations"],
         "controller_tube_iterations_mean": mean["ctrl_tube_iterations"],
         "controller_chain_iterations_mean": mean["ctrl_chain_iterations"],
@@ -238,10 +251,13 @@ def plot(results: dict, out: str) -> None:
         a = ax[row, 0]
         a.plot(path[:, 0] * 1e3, path[:, 1] * 1e3, "k--", label="goal")
         a.plot(tips[:, 0] * 1e3, tips[:, 1] * 1e3, "o-", ms=3, label="plant (coupled)")
-        a.set(xlabel="x [mm]", ylabel="y [mm]", title=f"{name}: front plane", aspect="equal")
+        both = np.vstack([path, tips])[:, :2] * 1e3
+        centre, half = 0.5 * (both.max(0) + both.min(0)), 0.5 * np.ptp(both, axis=0).max() + 0.6
+        a.set(xlabel="x [mm]", ylabel="y [mm]", title=f"{name}: front plane", aspect="equal",
+              xlim=(centre[0] - half, centre[0] + half), ylim=(centre[1] - half, centre[1] + half))
         a.legend(fontsize=8)
-        ax[row, 1].semilogy([x["error"] * 1e3 for x in r["rows"]])
-        ax[row, 1].set(xlabel="step", ylabel="|tip - goal| [mm]", title="tracking error")
+        ax[row, 1].plot([x["error"] * 1e3 for x in r["rows"]], "o-", ms=3)
+        ax[row, 1].set(xlabel="step", ylabel="|tip - goal| [mm]", title="tracking error (plant tip)", ylim=(0, None))
         for k, (nm, unit) in enumerate(zip(NAMES, UNITS, strict=True)):
             v = inputs[:, k]
             ax[row, 2].plot((v - v[0]) / (np.ptp(v) or 1), label=f"{nm} ({np.ptp(v):.3g} {unit} range)")
@@ -257,7 +273,8 @@ def plot(results: dict, out: str) -> None:
             a.bar(steps, v, bottom=bottom, label=label, width=0.8)
             bottom += v
         a.axhline(10.0, color="k", lw=0.8, ls=":", label="10 ms (100 steps/s)")
-        a.set(xlabel="step", ylabel="time [ms]", title="time per step", ylim=(0, np.percentile(bottom, 95) * 1.3))
+        a.set(xlabel="step", ylabel="time [ms]", title="time per step (wall clock)",
+              ylim=(0, np.percentile(bottom, 90) * 1.3))
         a.legend(fontsize=7)
     fig.suptitle("resolved-rate control: sequential-model Jacobian (controller), coupled-model plant")
     fig.tight_layout()
@@ -268,9 +285,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=30)
     ap.add_argument("--out", default="docs/control_demo.png", help="the figure")
-    ap.add_argument("--data", default=None, help="directory for control_demo.json and control_demo.csv")
-    ap.add_argument("--no-predictor", action="store_true", help="warm starts from the last solution")
-    ap.add_argument("--ipopt-tube", action="store_true", help="the controller's tube by IPOPT, not Newton")
+    ap.add_argument("--data", default="docs", help="directory for control_demo.json and control_demo.csv")
+    ap.add_argument("--no-predictor", action="store_true",
+                    help="the controller's warm steps from the last solution, not x + dx dw")
+    ap.add_argument("--no-newton", action="store_true",
+                    help="the controller's tube and chain by IPOPT warm, not Newton")
+    ap.add_argument("--plant-predictor", action="store_true",
+                    help="the plant's warm solves from x + dx dw (the controller's dx)")
+    ap.add_argument("--plain-ipopt", action="store_true",
+                    help="the plant's warm solves without sensitivity.STEP_IPOPT")
     ap.add_argument("--stability-every", type=int, default=1,
                     help="judge the controller's equilibrium every N steps (0: only at the start)")
     args = ap.parse_args()
@@ -278,8 +301,9 @@ def main() -> None:
     start = hc.forward(problem, model="coupled").tip
     results, summaries = {}, []
     for name, path in paths(np.asarray(start), args.steps).items():
-        r = run(path, problem, predictor=not args.no_predictor, newton=not args.ipopt_tube,
-                stability_every=args.stability_every)
+        r = run(path, problem, predictor=not args.no_predictor, newton=not args.no_newton,
+                stability_every=args.stability_every, plant_predictor=args.plant_predictor,
+                step_options=not args.plain_ipopt)
         results[name] = r
         s = summary(name, r)
         summaries.append(s)
@@ -292,15 +316,19 @@ def main() -> None:
               f"{s['controller_tube_iterations_mean']:.1f}, chain IPOPT {s['controller_chain_iterations_mean']:.1f} "
               f"iterations); plant {s['plant_seconds_per_step'] * 1e3:.2f} ms/step "
               f"({s['plant_ipopt_iterations_mean']:.1f} IPOPT iterations); loop "
-              f"{s['loop_steps_per_second']:.0f} steps/s; fallbacks {s['fallbacks']}")
+              f"{s['loop_steps_per_second']:.0f} steps/s; CPU time controller "
+              f"{s['cpu_seconds_per_step']['controller'] * 1e3:.2f} ms, plant "
+              f"{s['cpu_seconds_per_step']['plant'] * 1e3:.2f} ms per step; fallbacks {s['fallbacks']}")
     plot(results, args.out)
     print(f"wrote {args.out}")
     if args.data:
         d = Path(args.data)
         d.mkdir(parents=True, exist_ok=True)
         meta = {"units": {"length": "m", "time": "s", "inputs": dict(zip(NAMES, UNITS, strict=True))},
-                "damping": 1e-3, "predictor": not args.no_predictor, "tube_newton": not args.ipopt_tube,
-                "stability_every": args.stability_every, "load_average_1min": os.getloadavg()[0],
+                "damping": 1e-3, "controller_predictor": not args.no_predictor,
+                "controller_newton": not args.no_newton, "plant_predictor": args.plant_predictor,
+                "plant_step_ipopt_options": not args.plain_ipopt, "stability_every": args.stability_every,
+                "load_average_1min": os.getloadavg()[0], "cpu_count": os.cpu_count(),
                 "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "paths": summaries}
         (d / "control_demo.json").write_text(json.dumps(meta, indent=1))
         write_csv(d / "control_demo.csv", results)
