@@ -762,6 +762,151 @@ def chain_newton(fm, x, p, lam_chain, tol: float = NEWTON_TOL, max_iter: int = 8
     return None  # pragma: no cover - the loop returns
 
 
+class _KKTNewton:
+    """Newton's method on the KKT system of one whole NLP (coupled or tube model): the solver's
+    own Hessian of the Lagrangian (upper triangle), constraint Jacobian and objective gradient,
+    evaluated in place; per active set a reverse Cuthill-McKee order of the KKT matrix and
+    the gather map of its nonzeros (built once); the last LU factorisation kept for reuse."""
+
+    def __init__(self, fm):
+        solver = fm.nlp.solver
+        self.fm = fm
+        self.hess = solver.get_function("nlp_hess_l")
+        self.jac = solver.get_function("nlp_jac_g")
+        self.grad = solver.get_function("nlp_grad_f")
+        nx, ng = fm.nlp.nx, fm.nlp.ng
+        self.nx, self.ng = nx, ng
+        hs, js = self.hess.sparsity_out(0), self.jac.sparsity_out(1)
+        self.h_col, self.h_row = (np.asarray(a) for a in hs.get_ccs())
+        self.j_col, self.j_row = (np.asarray(a) for a in js.get_ccs())
+        self.h_nz, self.j_nz = np.zeros(hs.nnz()), np.zeros(js.nnz())
+        self.g, self.grad_f, self.f = np.zeros(ng), np.zeros(nx), np.zeros(1)
+        self.x_in, self.p_in, self.lam_in, self.one = np.zeros(nx), np.zeros(fm.par.size), np.zeros(ng), np.ones(1)
+        self.h_buf, self.h_eval = self.hess.buffer()
+        for i, a in enumerate((self.x_in, self.p_in, self.one, self.lam_in)):
+            self.h_buf.set_arg(i, memoryview(a))
+        self.h_buf.set_res(0, memoryview(self.h_nz))
+        self.j_buf, self.j_eval = self.jac.buffer()
+        self.g_buf, self.g_eval = self.grad.buffer()
+        for buf in (self.j_buf, self.g_buf):
+            buf.set_arg(0, memoryview(self.x_in))
+            buf.set_arg(1, memoryview(self.p_in))
+        self.j_buf.set_res(0, memoryview(self.g))
+        self.j_buf.set_res(1, memoryview(self.j_nz))
+        self.g_buf.set_res(0, memoryview(self.f))
+        self.g_buf.set_res(1, memoryview(self.grad_f))
+        h_cols = np.repeat(np.arange(nx), np.diff(self.h_col))
+        self.h_rc = (self.h_row, h_cols)
+        self.j_rc = (self.j_row, np.repeat(np.arange(nx), np.diff(self.j_col)))
+        self.layouts: dict = {}
+        self.lu = None  # (active-set key, SuperLU)
+
+    def residual_parts(self, x, p):
+        """g, grad f and the constraint Jacobian J (CSC) at (x, p)."""
+        self.x_in[:] = x
+        self.p_in[:] = p
+        self.j_eval()
+        self.g_eval()
+        J = sp.csc_matrix((self.j_nz.copy(), self.j_row, self.j_col), shape=(self.ng, self.nx))
+        return self.g.copy(), self.grad_f.copy(), J
+
+    def layout(self, held: np.ndarray):
+        """(permutation, gather map, CSC indices, indptr) of the KKT matrix [[H, J_A^T], [J_A, 0]]
+        for the held rows A, built once per active set."""
+        key = held.tobytes()
+        if key not in self.layouts:
+            nx = self.nx
+            where = -np.ones(self.ng, dtype=int)
+            where[held] = np.arange(held.size)
+            hr, hc = self.h_rc
+            off = hr != hc
+            jr, jc = self.j_rc
+            sel = where[jr] >= 0
+            nh = hr.size
+            src_h, src_j = np.arange(nh), nh + np.flatnonzero(sel)
+            rows = np.concatenate([hr, hc[off], nx + where[jr[sel]], jc[sel]])
+            cols = np.concatenate([hc, hr[off], jc[sel], nx + where[jr[sel]]])
+            data = np.concatenate([src_h, src_h[off], src_j, src_j]).astype(float) + 1.0
+            n = nx + held.size
+            K = sp.csc_matrix((data, (rows, cols)), shape=(n, n))
+            perm = reverse_cuthill_mckee(K.tocsr(), symmetric_mode=True)
+            Kp = K[perm][:, perm].tocsc()
+            Kp.sort_indices()
+            self.layouts[key] = (perm, Kp.data.astype(np.int64) - 1, Kp.indices.copy(), Kp.indptr.copy())
+        return self.layouts[key]
+
+    def factorise(self, x, p, lam, held):
+        perm, gather, indices, indptr = self.layout(held)
+        self.x_in[:] = x
+        self.p_in[:] = p
+        self.lam_in[:] = lam
+        self.h_eval()
+        self.j_eval()
+        src = np.concatenate([self.h_nz, self.j_nz])
+        n = self.nx + held.size
+        K = sp.csc_matrix((src[gather], indices, indptr), shape=(n, n))
+        self.lu = (held.tobytes(), spla.splu(K, permc_spec="NATURAL"), perm)
+
+
+_KKT_NEWTON: dict = {}
+
+
+def kkt_newton(fm, x, p, lam_g, tol: float = NEWTON_TOL, max_iter: int = 10):
+    """Newton's method on the KKT system of ``fm``'s whole NLP (the coupled model's, or the
+    tube's) with the active set of ``lam_g`` held: every equality row and the inequality
+    (contact) rows with lambda < 0 (IPOPT's sign for a closed g >= 0); the other rows get
+    lambda = 0. The residual [grad f + J^T lambda ; g_A] uses the solver's own derivative
+    functions; the KKT matrix [[H, J_A^T], [J_A, 0]] is put in a reverse Cuthill-McKee order
+    (banded along the tube with the chain's block at its end) and factorised by SuperLU
+    without further ordering. The factorisation of the last call is reused (chord steps)
+    while each step cuts the residual tenfold, else refreshed at the current point.
+
+    At convergence the held active set is checked (open contacts g >= 0, closed ones lambda
+    <= 0); an active-set change or no convergence returns None (the caller solves by IPOPT).
+    Returns (x, lambda_g, steps, max residual) or None. Stability is the caller's test.
+    """
+    kn = _cached(_KKT_NEWTON, fm, _KKTNewton)
+    x = np.array(x, float)
+    p = np.asarray(p, float)
+    lam = np.array(lam_g, float)
+    ineq = np.arange(kn.ng)[fm.ineq_rows]
+    closed = ineq[lam[ineq] < -ACTIVE_LAMBDA]
+    opened = np.setdiff1d(ineq, closed)
+    lam[opened] = 0.0
+    held = np.concatenate([np.arange(fm.ineq_rows.start), closed]).astype(int)
+    key = held.tobytes()
+    nx = kn.nx
+    last, fresh = math.inf, False
+    for it in range(max_iter + 1):
+        g, grad_f, J = kn.residual_parts(x, p)
+        F = np.concatenate([grad_f + J.T @ lam, g[held] - fm.nlp.lbg[held]])
+        r = float(np.max(np.abs(F)))
+        if not math.isfinite(r):
+            return None
+        if r <= tol:
+            if np.any(g[opened] < fm.nlp.lbg[opened] - tol) or np.any(lam[closed] > 0.0):
+                return None  # the active set changed: IPOPT decides
+            return x, lam, it, r
+        if it == max_iter or (fresh and r > 0.5 * last):
+            return None
+        if kn.lu is None or kn.lu[0] != key or r > 0.1 * last:
+            try:
+                kn.factorise(x, p, lam, held)
+            except RuntimeError:
+                kn.lu = None
+                return None
+            fresh = True
+        else:
+            fresh = False
+        last = r
+        _, lu, perm = kn.lu
+        step = np.empty(nx + held.size)
+        step[perm] = lu.solve(-F[perm])
+        x = x + step[:nx]
+        lam[held] += step[nx:]
+    return None  # pragma: no cover - the loop returns
+
+
 STEP_IPOPT = {"ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0}
 """IPOPT options of `step_solve` on top of `CompiledNLP`'s warm ones: MUMPS without its
 scaling, which a warm step from a converged neighbour does not need (the coupled plant of

@@ -1,8 +1,9 @@
 """Closed-loop resolved-rate control of the distal ball (issue 13), with model mismatch on purpose.
 
-Plant: the coupled model (the chain loads the tube), re-solved warm by IPOPT at each step and
-judged stable at each step (`ForwardModel.judge`: the plant's stability is part of its
-physics). Controller: the sequential model's tip Jacobian d tip / d (tension, base rotation,
+Plant: the coupled model (the chain loads the tube), re-solved warm at each step (Newton on its
+KKT system with the last active set, `sensitivity.kkt_newton`; IPOPT warm when the active set
+changes) and judged stable at each step (`ForwardModel.judge`: the plant's stability is part
+of its physics). Controller: the sequential model's tip Jacobian d tip / d (tension, base rotation,
 insertion) at the commanded inputs, from its equilibrium followed along the commanded inputs
 (`sensitivity.sequential_warm_step`: a first-order predictor x + dx dw from the last
 Jacobian, Newton on the tube alone's KKT system, the chain's small NLP warm) and the KKT
@@ -16,7 +17,7 @@ and a CSV of every step (units in the column names), and prints the tracking err
 loop rates:
 
     PYTHONPATH=. python scripts/control_demo.py [--steps 30] [--out docs/control_demo.png]
-        [--data docs] [--no-predictor] [--no-newton] [--plant-predictor] [--plain-ipopt]
+        [--data docs] [--no-predictor] [--no-newton] [--plant-predictor] [--plant-ipopt] [--plain-ipopt]
         [--stability-every N]
 """
 
@@ -35,6 +36,7 @@ import numpy as np  # noqa: E402
 
 import hybrid_casadi as hc  # noqa: E402
 from hybrid_casadi import sensitivity as S  # noqa: E402
+from hybrid_casadi.solve import SolveReport  # noqa: E402
 from hybrid_casadi.statics import discretisation_error, solve_forward  # noqa: E402
 
 NAMES = ["tube.tendons.0.tension", "tube.base_rotation", "insertion"]
@@ -101,11 +103,14 @@ class Plant:
     sequential one (the tube and the chain's dipoles and extended balls), with the
     controller's dx: the sequential model's sensitivity, a cheap approximation of the plant's
     (measured: IPOPT takes 3 iterations with it or without, so it is off by default).
+    ``newton``: first `sensitivity.kkt_newton` (the whole coupled KKT system with the last
+    active set held), IPOPT when it declines (an active-set change, no convergence);
     ``step_options``: IPOPT with `sensitivity.STEP_IPOPT` (`sensitivity.step_solve`)."""
 
-    def __init__(self, problem, predictor: bool = True, step_options: bool = True):
+    def __init__(self, problem, predictor: bool = False, step_options: bool = True, newton: bool = True):
         self.fm, self.rep, self.p, self.nodes_s = solve_forward(problem, "coupled", refine=False)
-        self.predictor, self.step_options = predictor, step_options
+        self.predictor, self.step_options, self.newton = predictor, step_options, newton
+        self.newton_declined = 0
         self.fallbacks = 0
         self.stable_steps = 0
         self.discretisation = [float(self.rep.discretisation_error)]
@@ -126,9 +131,18 @@ class Plant:
         if self.predictor:
             x0[self.shared] += ctrl.sens.dx[self.shared] @ du
         p = fm.parameters(problem, self.nodes_s)
-        if self.step_options:  # the warm solver with `sensitivity.STEP_IPOPT`
+        rep = None
+        if self.newton:  # Newton on the coupled KKT system, the last active set held
+            out = S.kkt_newton(fm, x0, p, last.lam_g)
+            if out is not None:
+                x, lam, steps, residual = out
+                rep = SolveReport(x=x, lam_g=lam, lam_x=np.zeros_like(x), f=float("nan"), success=True,
+                                  status="Newton", iterations=steps, seconds=0.0, max_violation=residual)
+            else:
+                self.newton_declined += 1
+        if rep is None and self.step_options:  # IPOPT warm with `sensitivity.STEP_IPOPT`
             rep = S.step_solve(fm.nlp, x0, p, last.lam_g, last.lam_x)
-        else:
+        elif rep is None:
             rep = fm.nlp.solve(x0, p, lam_g0=last.lam_g, lam_x0=last.lam_x)
         if rep.success:
             fm.judge(rep, p)
@@ -144,11 +158,12 @@ class Plant:
 
 
 def run(path: np.ndarray, problem, damping: float = 1e-3, predictor: bool = True, newton: bool = True,
-        stability_every: int = 1, plant_predictor: bool = False, step_options: bool = True) -> dict:
+        stability_every: int = 1, plant_predictor: bool = False, step_options: bool = True,
+        plant_newton: bool = True) -> dict:
     """Track ``path`` (n x 3, m) from ``problem``'s inputs; every step's record (SI units).
     ``predictor``, ``newton``, ``stability_every``: the `Controller`'s; ``plant_predictor``,
-    ``step_options``: the `Plant`'s."""
-    plant = Plant(problem, plant_predictor, step_options)
+    ``step_options``, ``plant_newton``: the `Plant`'s."""
+    plant = Plant(problem, plant_predictor, step_options, plant_newton)
     ctrl = Controller(problem, predictor, newton, stability_every)
     u = ctrl.u.copy()
     rows = []
@@ -174,7 +189,8 @@ def run(path: np.ndarray, problem, damping: float = 1e-3, predictor: bool = True
                      "t_law": t_law, "t_plant": t_plant, **t,
                      "t_ctrl": t_law + sum(t.values()),
                      "cpu_ctrl": (c1 - c0) + (c3 - c2), "cpu_plant": c2 - c1,
-                     "plant_iterations": plant.iterations, "plant_stable": bool(plant.rep.stable),
+                     "plant_iterations": plant.iterations, "plant_method": plant.rep.status,
+                     "plant_stable": bool(plant.rep.stable),
                      "ctrl_tube_iterations": ctrl.iterations[0], "ctrl_chain_iterations": ctrl.iterations[1]})
     plant.finish()
     ctrl.finish()
@@ -199,12 +215,13 @@ def summary(name: str, r: dict) -> dict:
         "plant_seconds_per_step": mean["t_plant"],
         "loop_steps_per_second": 1.0 / (mean["t_ctrl"] + mean["t_plant"]),
         "cpu_seconds_per_step": {"controller": mean["cpu_ctrl"], "plant": mean["cpu_plant"]},
-        "plant_ipopt_iterations_mean": mean["plant_iterations"],
+        "plant_iterations_mean": mean["plant_iterations"],
         "controller_tube_iterations_mean": mean["ctrl_tube_iterations"],
         "controller_chain_iterations_mean": mean["ctrl_chain_iterations"],
         "plant_stable_every_step": plant.stable_steps == len(r["rows"]),
         "controller_stable": ctrl.stable,
         "fallbacks": {"plant": plant.fallbacks, "controller": ctrl.fallbacks},
+        "plant_newton_declined_steps": plant.newton_declined,
         "discretisation_error_m": {"plant": plant.discretisation, "controller": ctrl.discretisation},
         "final_inputs": dict(zip([f"{n} [{u}]" for n, u in zip(NAMES, UNITS, strict=True)],
                                  map(float, r["rows"][-1]["inputs"]), strict=True)),
@@ -224,8 +241,8 @@ def write_csv(path: Path, results: dict) -> None:
     cols = (["path", "step"] + [f"goal_{c} [m]" for c in "xyz"] + [f"tip_{c} [m]" for c in "xyz"]
             + [f"{n} [{u}]" for n, u in zip(NAMES, UNITS, strict=True)]
             + ["error [m]", "controller [s]", "controller_solve [s]", "controller_stability [s]",
-               "controller_jacobian [s]", "plant [s]", "plant_ipopt_iterations", "plant_stable",
-               "controller_tube_newton_iterations", "controller_chain_ipopt_iterations"])
+               "controller_jacobian [s]", "plant [s]", "plant_method", "plant_iterations", "plant_stable",
+               "controller_tube_newton_steps", "controller_chain_newton_or_ipopt_iterations"])
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
@@ -233,7 +250,7 @@ def write_csv(path: Path, results: dict) -> None:
             for row in r["rows"]:
                 w.writerow([name, row["step"], *row["goal"], *row["tip"], *row["inputs"], row["error"],
                             row["t_ctrl"], row["ctrl_solve"], row["ctrl_stability"], row["ctrl_jacobian"],
-                            row["t_plant"], row["plant_iterations"], int(row["plant_stable"]),
+                            row["t_plant"], row["plant_method"], row["plant_iterations"], int(row["plant_stable"]),
                             row["ctrl_tube_iterations"], row["ctrl_chain_iterations"]])
 
 
@@ -292,6 +309,8 @@ def main() -> None:
                     help="the controller's tube and chain by IPOPT warm, not Newton")
     ap.add_argument("--plant-predictor", action="store_true",
                     help="the plant's warm solves from x + dx dw (the controller's dx)")
+    ap.add_argument("--plant-ipopt", action="store_true",
+                    help="the plant's warm solves by IPOPT alone, not Newton first")
     ap.add_argument("--plain-ipopt", action="store_true",
                     help="the plant's warm solves without sensitivity.STEP_IPOPT")
     ap.add_argument("--stability-every", type=int, default=1,
@@ -303,7 +322,7 @@ def main() -> None:
     for name, path in paths(np.asarray(start), args.steps).items():
         r = run(path, problem, predictor=not args.no_predictor, newton=not args.no_newton,
                 stability_every=args.stability_every, plant_predictor=args.plant_predictor,
-                step_options=not args.plain_ipopt)
+                step_options=not args.plain_ipopt, plant_newton=not args.plant_ipopt)
         results[name] = r
         s = summary(name, r)
         summaries.append(s)
@@ -313,9 +332,10 @@ def main() -> None:
               f"controller {s['controller_seconds_per_step'] * 1e3:.2f} ms/step = "
               f"{s['controller_steps_per_second']:.0f} steps/s (solve {b['ctrl_solve'] * 1e3:.2f}, stability "
               f"{b['ctrl_stability'] * 1e3:.2f}, Jacobian {b['ctrl_jacobian'] * 1e3:.2f} ms; tube Newton "
-              f"{s['controller_tube_iterations_mean']:.1f}, chain IPOPT {s['controller_chain_iterations_mean']:.1f} "
+              f"{s['controller_tube_iterations_mean']:.1f}, chain Newton {s['controller_chain_iterations_mean']:.1f} "
               f"iterations); plant {s['plant_seconds_per_step'] * 1e3:.2f} ms/step "
-              f"({s['plant_ipopt_iterations_mean']:.1f} IPOPT iterations); loop "
+              f"({s['plant_iterations_mean']:.1f} Newton / IPOPT iterations, Newton declined "
+              f"{s['plant_newton_declined_steps']} times); loop "
               f"{s['loop_steps_per_second']:.0f} steps/s; CPU time controller "
               f"{s['cpu_seconds_per_step']['controller'] * 1e3:.2f} ms, plant "
               f"{s['cpu_seconds_per_step']['plant'] * 1e3:.2f} ms per step; fallbacks {s['fallbacks']}")
@@ -327,7 +347,8 @@ def main() -> None:
         meta = {"units": {"length": "m", "time": "s", "inputs": dict(zip(NAMES, UNITS, strict=True))},
                 "damping": 1e-3, "controller_predictor": not args.no_predictor,
                 "controller_newton": not args.no_newton, "plant_predictor": args.plant_predictor,
-                "plant_step_ipopt_options": not args.plain_ipopt, "stability_every": args.stability_every,
+                "plant_newton": not args.plant_ipopt, "plant_step_ipopt_options": not args.plain_ipopt,
+                "stability_every": args.stability_every,
                 "load_average_1min": os.getloadavg()[0], "cpu_count": os.cpu_count(),
                 "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "paths": summaries}
         (d / "control_demo.json").write_text(json.dumps(meta, indent=1))

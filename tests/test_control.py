@@ -155,3 +155,38 @@ def test_chain_newton_hands_a_contact_change_to_ipopt():
     assert out is not None
     sens = S.sensitivity_at(problem, fm, out[0].x, out[1], out[0].lam_g, ["tube.tendons.0.tension"])
     assert sens.active == [("tube_end", 6, 20)]
+
+
+@pytest.mark.parametrize("overrides", [BENT, CONTACT], ids=["free", "contact"])
+def test_coupled_kkt_newton_equals_ipopt(overrides):
+    """`kkt_newton` on the coupled model's KKT system, warm from the last solution at a moved
+    input, lands on IPOPT's warm solution (to IPOPT's accuracy: its barrier keeps a closed
+    contact about 1e-9 m open) and, in contact, keeps the contact closed."""
+    problem = hc.load_problem(ROOT / PAPER, overrides)
+    fm, rep, p, nodes_s = solve_forward(problem, "coupled", refine=False)
+    moved, _ = _moved(problem, np.array([0.05, 0.01, 5e-4]))
+    pm = fm.parameters(moved, nodes_s)
+    out = S.kkt_newton(fm, rep.x, pm, rep.lam_g)
+    assert out is not None
+    x, lam, steps, residual = out
+    assert residual <= S.NEWTON_TOL and steps <= 10
+    ref = S.step_solve(fm.nlp, rep.x, pm, rep.lam_g, rep.lam_x)
+    assert ref.success
+    tip, tip_ref = S.output_values(fm, x, pm)[:3], S.output_values(fm, ref.x, pm)[:3]
+    assert np.linalg.norm(tip - tip_ref) < 1e-8
+    g = np.asarray(fm.nlp.g_function(x, pm)).ravel()
+    assert np.max(np.abs(g[:fm.ineq_rows.start])) < 1e-12  # the equality rows hold
+    assert np.min(g[fm.ineq_rows]) > -1e-12  # no contact penetrated
+    closed = np.flatnonzero(lam[fm.ineq_rows] < 0)
+    assert closed.size == (1 if overrides is CONTACT else 0)
+
+
+def test_coupled_kkt_newton_declines_a_contact_change():
+    """The ball on the tube's end released from the held set: Newton's equilibrium would put
+    it inside the tube (g < 0), so `kkt_newton` returns None (IPOPT's turn)."""
+    problem = hc.load_problem(ROOT / PAPER, CONTACT)
+    fm, rep, p, nodes_s = solve_forward(problem, "coupled", refine=False)
+    assert S.kkt_newton(fm, rep.x, p, rep.lam_g) is not None
+    released = rep.lam_g.copy()
+    released[fm.ineq_rows] = 0.0
+    assert S.kkt_newton(fm, rep.x, p, released) is None
