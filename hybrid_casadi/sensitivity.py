@@ -947,7 +947,7 @@ def sequential_warm_step(problem: Problem, fm, nodes_s, rep, x_start=None, newto
     """The sequential equilibrium at ``problem``'s parameters, warm from a solved nearby point.
 
     ``rep`` is the last report of the sequential ``fm`` (from `statics.solve_forward` or this
-    function: it carries the chain's multipliers), ``x_start`` a start for the NLP variables
+    function; its ``lam_g`` carries the chain rows' multipliers), ``x_start`` a start for the NLP variables
     (default ``rep.x``; a first-order predictor ``rep.x + dx dw`` from `Sensitivity.dx`). The
     tube alone is solved by `tube_newton` (``newton=False``: IPOPT warm from the start and its
     multipliers mu), then the chain on it by its small NLP warm from ``rep``'s chain
@@ -979,15 +979,18 @@ def sequential_warm_step(problem: Problem, fm, nodes_s, rep, x_start=None, newto
             return None
     x0[:ny] = tube_rep.x
     x0[fn.lam_slice] = tube_rep.lam_g
+    # the chain rows' multipliers ([equality ; inequality], as `sequential_report` stores them)
+    lam_chain = np.concatenate([rep.lam_g[fm.eq_rows], rep.lam_g[fm.ineq_rows]])
+    lam_x_chain = getattr(rep, "chain_lam_x", None)
     chain_rep = None
     if newton:
-        out = chain_newton(fm, x0, p, rep.chain_lam_g)
+        out = chain_newton(fm, x0, p, lam_chain)
         if out is not None:
             z, lam, f, iterations, residual = out
             chain_rep = SolveReport(x=z, lam_g=lam, lam_x=np.zeros(z.size), f=f, success=True,
                                     status="Newton", iterations=iterations, seconds=0.0, max_violation=residual)
     if chain_rep is None:
-        chain_rep = fm.chain_solve(x0, p, lam_chain0=rep.chain_lam_g, lam_x0=rep.chain_lam_x)
+        chain_rep = fm.chain_solve(x0, p, lam_chain0=lam_chain, lam_x0=lam_x_chain)
         if not chain_rep.success:
             return None
     out_rep = fm.sequential_report(x0, p, tube_rep, chain_rep)

@@ -150,9 +150,10 @@ def test_chain_newton_hands_a_contact_change_to_ipopt():
     released[n_eq:] = 0.0
     assert S.chain_newton(fm, rep.x, p, released) is None
     last = copy.copy(rep)  # the model's own last report stays as it is
-    last.chain_lam_g = released
+    last.lam_g = rep.lam_g.copy()
+    last.lam_g[fm.ineq_rows] = 0.0
     out = S.sequential_warm_step(problem, fm, nodes_s, last)
-    assert out is not None
+    assert out is not None and out[0].status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")  # IPOPT's
     sens = S.sensitivity_at(problem, fm, out[0].x, out[1], out[0].lam_g, ["tube.tendons.0.tension"])
     assert sens.active == [("tube_end", 6, 20)]
 
