@@ -111,6 +111,7 @@ class Plant:
         self.fm, self.rep, self.p, self.nodes_s = solve_forward(problem, "coupled", refine=False)
         self.predictor, self.step_options, self.newton = predictor, step_options, newton
         self.newton_declined = 0
+        self.timing: dict[str, float] = {}
         self.fallbacks = 0
         self.stable_steps = 0
         self.discretisation = [float(self.rep.discretisation_error)]
@@ -144,6 +145,7 @@ class Plant:
             rep = S.step_solve(fm.nlp, x0, p, last.lam_g, last.lam_x)
         elif rep is None:
             rep = fm.nlp.solve(x0, p, lam_g0=last.lam_g, lam_x0=last.lam_x)
+        t1 = time.perf_counter()
         if rep.success:
             fm.judge(rep, p)
         else:  # the warm start failed: solve_forward's own warm path, then cold
@@ -151,7 +153,9 @@ class Plant:
             self.fm, rep, p, self.nodes_s = solve_forward(problem, "coupled", warm=True, refine=False)
         self.rep, self.p, self.iterations = rep, p, rep.iterations
         self.stable_steps += bool(rep.stable)
-        return time.perf_counter() - t0
+        t2 = time.perf_counter()
+        self.timing = {"plant_solve": t1 - t0, "plant_stability": t2 - t1}
+        return t2 - t0
 
     def finish(self) -> None:
         self.discretisation.append(float(discretisation_error(self.fm, self.rep.x, self.p, self.nodes_s)))
@@ -186,7 +190,7 @@ def run(path: np.ndarray, problem, damping: float = 1e-3, predictor: bool = True
         t = ctrl.timing
         rows.append({"step": k, "goal": goal.copy(), "tip": tip, "inputs": u.copy(),
                      "error": float(np.linalg.norm(tip - goal)),
-                     "t_law": t_law, "t_plant": t_plant, **t,
+                     "t_law": t_law, "t_plant": t_plant, **t, **plant.timing,
                      "t_ctrl": t_law + sum(t.values()),
                      "cpu_ctrl": (c1 - c0) + (c3 - c2), "cpu_plant": c2 - c1,
                      "plant_iterations": plant.iterations, "plant_method": plant.rep.status,
@@ -201,7 +205,8 @@ def summary(name: str, r: dict) -> dict:
     rows = r["rows"][1:]  # the first step builds the Newton functions
     mean = {k: float(np.mean([row[k] for row in rows])) for k in
             ("t_law", "ctrl_solve", "ctrl_stability", "ctrl_jacobian", "t_ctrl", "t_plant",
-             "cpu_ctrl", "cpu_plant", "plant_iterations", "ctrl_tube_iterations", "ctrl_chain_iterations")}
+             "plant_solve", "plant_stability", "cpu_ctrl", "cpu_plant", "plant_iterations", "ctrl_tube_iterations",
+             "ctrl_chain_iterations")}
     err = np.array([row["error"] for row in r["rows"]])
     plant, ctrl = r["plant"], r["ctrl"]
     return {
@@ -213,6 +218,7 @@ def summary(name: str, r: dict) -> dict:
         "controller_breakdown_seconds": {k: mean[k] for k in ("t_law", "ctrl_solve", "ctrl_stability",
                                                               "ctrl_jacobian")},
         "plant_seconds_per_step": mean["t_plant"],
+        "plant_breakdown_seconds": {k: mean[k] for k in ("plant_solve", "plant_stability")},
         "loop_steps_per_second": 1.0 / (mean["t_ctrl"] + mean["t_plant"]),
         "cpu_seconds_per_step": {"controller": mean["cpu_ctrl"], "plant": mean["cpu_plant"]},
         "plant_iterations_mean": mean["plant_iterations"],
@@ -241,7 +247,8 @@ def write_csv(path: Path, results: dict) -> None:
     cols = (["path", "step"] + [f"goal_{c} [m]" for c in "xyz"] + [f"tip_{c} [m]" for c in "xyz"]
             + [f"{n} [{u}]" for n, u in zip(NAMES, UNITS, strict=True)]
             + ["error [m]", "controller [s]", "controller_solve [s]", "controller_stability [s]",
-               "controller_jacobian [s]", "plant [s]", "plant_method", "plant_iterations", "plant_stable",
+               "controller_jacobian [s]", "plant [s]", "plant_solve [s]", "plant_stability [s]", "plant_method",
+               "plant_iterations", "plant_stable",
                "controller_tube_newton_steps", "controller_chain_newton_or_ipopt_iterations"])
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
@@ -250,7 +257,8 @@ def write_csv(path: Path, results: dict) -> None:
             for row in r["rows"]:
                 w.writerow([name, row["step"], *row["goal"], *row["tip"], *row["inputs"], row["error"],
                             row["t_ctrl"], row["ctrl_solve"], row["ctrl_stability"], row["ctrl_jacobian"],
-                            row["t_plant"], row["plant_method"], row["plant_iterations"], int(row["plant_stable"]),
+                            row["t_plant"], row["plant_solve"], row["plant_stability"], row["plant_method"],
+                            row["plant_iterations"], int(row["plant_stable"]),
                             row["ctrl_tube_iterations"], row["ctrl_chain_iterations"]])
 
 
@@ -283,7 +291,8 @@ def plot(results: dict, out: str) -> None:
         a = ax[row, 3]
         steps = np.arange(len(r["rows"]))
         parts = [("ctrl_solve", "controller: warm solve"), ("ctrl_stability", "controller: stability"),
-                 ("ctrl_jacobian", "controller: Jacobian"), ("t_plant", "plant: IPOPT + stability")]
+                 ("ctrl_jacobian", "controller: Jacobian"), ("plant_solve", "plant: warm solve"),
+                 ("plant_stability", "plant: stability")]
         bottom = np.zeros(len(steps))
         for key, label in parts:
             v = np.array([x[key] for x in r["rows"]]) * 1e3
@@ -333,7 +342,9 @@ def main() -> None:
               f"{s['controller_steps_per_second']:.0f} steps/s (solve {b['ctrl_solve'] * 1e3:.2f}, stability "
               f"{b['ctrl_stability'] * 1e3:.2f}, Jacobian {b['ctrl_jacobian'] * 1e3:.2f} ms; tube Newton "
               f"{s['controller_tube_iterations_mean']:.1f}, chain Newton {s['controller_chain_iterations_mean']:.1f} "
-              f"iterations); plant {s['plant_seconds_per_step'] * 1e3:.2f} ms/step "
+              f"iterations); plant {s['plant_seconds_per_step'] * 1e3:.2f} ms/step (solve "
+              f"{s['plant_breakdown_seconds']['plant_solve'] * 1e3:.2f}, stability "
+              f"{s['plant_breakdown_seconds']['plant_stability'] * 1e3:.2f} ms) "
               f"({s['plant_iterations_mean']:.1f} Newton / IPOPT iterations, Newton declined "
               f"{s['plant_newton_declined_steps']} times); loop "
               f"{s['loop_steps_per_second']:.0f} steps/s; CPU time controller "
