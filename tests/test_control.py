@@ -191,3 +191,35 @@ def test_coupled_kkt_newton_declines_a_contact_change():
     released = rep.lam_g.copy()
     released[fm.ineq_rows] = 0.0
     assert S.kkt_newton(fm, rep.x, p, released) is None
+
+
+def test_loop_through_a_contact_change(demo):
+    """The weak chain on the tube's end, bent by 1 N, around a 12-step circle: the ball lifts off
+    the tube's end and lands again. The plant's Newton declines at the switches (IPOPT takes
+    those steps), nothing falls back to a cold solve, the plant stays stable, and cold coupled
+    solves at the commanded inputs reproduce the plant's tip with and without the contact."""
+    problem = hc.load_problem(ROOT / PAPER, {**CONTACT, "tube.tendons.0.tension": 1.0})
+    start = np.asarray(hc.forward(problem, model="coupled").tip)
+    path = demo.paths(start, 12)["circle"]
+    closed = []
+    plant_move = demo.Plant.move_to
+
+    def move_to(self, pr, du, ctrl):
+        seconds = plant_move(self, pr, du, ctrl)
+        lam = self.rep.lam_g[self.fm.ineq_rows]
+        closed.append(bool(np.any(lam < -1e-9)))
+        return seconds
+
+    demo.Plant.move_to = move_to
+    try:
+        r = demo.run(path, problem)
+    finally:
+        demo.Plant.move_to = plant_move
+    assert True in closed and False in closed  # the contact opened and closed again
+    assert r["plant"].newton_declined >= 1
+    assert r["plant"].fallbacks == 0 and r["ctrl"].fallbacks == 0
+    assert all(row["plant_stable"] for row in r["rows"])
+    opened = closed.index(False)
+    for row in (r["rows"][opened], r["rows"][-1]):
+        tip = _cold_tip(demo, problem, row["inputs"])
+        assert np.linalg.norm(tip - row["tip"]) < 1e-8
