@@ -44,6 +44,7 @@ import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from .params import MU0, Problem, cylinder_volume, sphere_volume
+from .solve import SolveReport
 from .stability import to_scipy
 from .validation import ProblemError
 
@@ -646,7 +647,8 @@ NEWTON_TOL = 1e-12
 in EI / L, lengths in L) is below this (IPOPT's tolerance here is 1e-10)."""
 
 
-def tube_newton(fm, y, mu, p_tube, tol: float = NEWTON_TOL, max_iter: int = 8):
+def tube_newton(fm, y, mu, p_tube, tol: float = NEWTON_TOL,
+                max_iter: int = 8) -> tuple[np.ndarray, np.ndarray, int, float] | None:
     """Newton's method on the tube alone's KKT system, F_t(y, mu; p_t) = 0 (the stationarity
     of U_t on the kinematics c = 0, paper eq. 7; `sequential_sensitivity`, step 1).
 
@@ -714,7 +716,8 @@ class _ChainNewton:
 _CHAIN_NEWTON: dict = {}
 
 
-def chain_newton(fm, x, p, lam_chain, tol: float = NEWTON_TOL, max_iter: int = 8):
+def chain_newton(fm, x, p, lam_chain, tol: float = NEWTON_TOL,
+                 max_iter: int = 8) -> tuple[np.ndarray, np.ndarray, float, int, float] | None:
     """Newton's method on the chain's KKT system on the fixed tube of ``x`` with the active set
     held: the equality rows and the inequality (contact) rows strictly active in ``lam_chain``
     (the last solution's chain multipliers, [equality rows ; inequality rows], IPOPT's signs:
@@ -801,7 +804,7 @@ class _KKTNewton:
         self.layouts: dict = {}
         self.lu = None  # (active-set key, SuperLU)
 
-    def residual_parts(self, x, p):
+    def residual_parts(self, x, p) -> tuple[np.ndarray, np.ndarray, sp.csc_matrix]:
         """g, grad f and the constraint Jacobian J (CSC) at (x, p)."""
         self.x_in[:] = x
         self.p_in[:] = p
@@ -810,7 +813,7 @@ class _KKTNewton:
         J = sp.csc_matrix((self.j_nz.copy(), self.j_row, self.j_col), shape=(self.ng, self.nx))
         return self.g.copy(), self.grad_f.copy(), J
 
-    def layout(self, held: np.ndarray):
+    def layout(self, held: np.ndarray) -> tuple:
         """(permutation, gather map, CSC indices, indptr) of the KKT matrix [[H, J_A^T], [J_A, 0]]
         for the held rows A, built once per active set."""
         key = held.tobytes()
@@ -835,7 +838,7 @@ class _KKTNewton:
             self.layouts[key] = (perm, Kp.data.astype(np.int64) - 1, Kp.indices.copy(), Kp.indptr.copy())
         return self.layouts[key]
 
-    def factorise(self, x, p, lam, held):
+    def factorise(self, x, p, lam, held: np.ndarray) -> None:
         perm, gather, indices, indptr = self.layout(held)
         self.x_in[:] = x
         self.p_in[:] = p
@@ -851,7 +854,8 @@ class _KKTNewton:
 _KKT_NEWTON: dict = {}
 
 
-def kkt_newton(fm, x, p, lam_g, tol: float = NEWTON_TOL, max_iter: int = 10):
+def kkt_newton(fm, x, p, lam_g, tol: float = NEWTON_TOL,
+               max_iter: int = 10) -> tuple[np.ndarray, np.ndarray, int, float] | None:
     """Newton's method on the KKT system of ``fm``'s whole NLP (the coupled model's, or the
     tube's) with the active set of ``lam_g`` held: every equality row and the inequality
     (contact) rows with lambda < 0 (IPOPT's sign for a closed g >= 0); the other rows get
@@ -916,12 +920,12 @@ scripts/control_demo.py: 3 iterations either way, about 15 % less time, the same
 _STEP_SOLVERS: dict = {}
 
 
-def step_solve(nlp, x0, p, lam_g0, lam_x0):
+def step_solve(nlp, x0, p, lam_g0, lam_x0) -> SolveReport:
     """One warm IPOPT solve of a `CompiledNLP` for a small step along a path (a control loop):
     its warm options (capped at `solve.WARM_MAX_ITER` iterations) plus `STEP_IPOPT`, its own
     derivative functions, the same `SolveReport`. The solver is built once per NLP."""
     from . import interrupts
-    from .solve import SUCCESS, SolveReport
+    from .solve import SUCCESS
 
     entry = _STEP_SOLVERS.get(id(nlp))
     if entry is None or entry[0] is not nlp:
@@ -943,7 +947,8 @@ def step_solve(nlp, x0, p, lam_g0, lam_x0):
                        max_violation=float(viol.max()) if viol.size else 0.0)
 
 
-def sequential_warm_step(problem: Problem, fm, nodes_s, rep, x_start=None, newton: bool = True):
+def sequential_warm_step(problem: Problem, fm, nodes_s, rep, x_start=None,
+                         newton: bool = True) -> tuple[SolveReport, np.ndarray, int, int] | None:
     """The sequential equilibrium at ``problem``'s parameters, warm from a solved nearby point.
 
     ``rep`` is the last report of the sequential ``fm`` (from `statics.solve_forward` or this
@@ -958,8 +963,6 @@ def sequential_warm_step(problem: Problem, fm, nodes_s, rep, x_start=None, newto
     Neither stability nor the discretisation error is judged here (`ForwardModel.judge`,
     `statics.discretisation_error`).
     """
-    from .solve import SolveReport
-
     fn = _sequential_functions(fm)
     tfm = fn.tfm
     x0 = np.array(rep.x if x_start is None else x_start, float)

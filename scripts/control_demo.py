@@ -326,6 +326,10 @@ def main() -> None:
     ap.add_argument("--stability-every", type=int, default=1,
                     help="judge the controller's equilibrium every N steps (0: only at the start)")
     args = ap.parse_args()
+    if args.steps < 2:
+        ap.error(f"--steps {args.steps}: at least 2 steps per path")
+    if args.stability_every < 0:
+        ap.error(f"--stability-every {args.stability_every}: 0 (only at the start) or a positive step count")
     problem = hc.load_problem("problems/paper.toml", {"tube.tendons.0.tension": 3.924})
     start = hc.forward(problem, model="coupled").tip
     results, summaries = {}, []
