@@ -27,6 +27,12 @@ is only piecewise smooth: the one-sided derivatives differ. Such a row is treate
 (the derivative for motions that open the contact) and named in ``weakly_active``; an
 inequality that is active with a nonzero multiplier is held closed (the derivative for motions
 that keep the contact, valid until its multiplier reaches zero). docs/sensitivity.md.
+
+The same KKT systems also move an equilibrium along a path of inputs (a control loop, the
+section "warm steps along a path"): Newton's method on them with the active set held
+(`tube_newton`, `chain_newton`, `kkt_newton`, `sequential_warm_step`) from a first-order
+predictor x + dx dw, IPOPT only when the active set changes (docs/sensitivity.md, closed-loop
+tip control).
 """
 
 from __future__ import annotations
@@ -604,6 +610,7 @@ class _Dense:
 
 
 def _cached(store: dict, fm, build):
+    """``build(fm)``, made once per model and kept in ``store`` (keyed by identity)."""
     entry = store.get(id(fm))
     if entry is None or entry[0] is not fm:
         entry = store[id(fm)] = (fm, build(fm))

@@ -6,8 +6,9 @@ changes) and judged stable at each step (`ForwardModel.judge`: the plant's stabi
 of its physics). Controller: the sequential model's tip Jacobian d tip / d (tension, base rotation,
 insertion) at the commanded inputs, from its equilibrium followed along the commanded inputs
 (`sensitivity.sequential_warm_step`: a first-order predictor x + dx dw from the last
-Jacobian, Newton on the tube alone's KKT system, the chain's small NLP warm) and the KKT
-sensitivity (`sensitivity.sensitivity_at`), damped least squares towards the next waypoint:
+Jacobian, Newton on the tube alone's KKT system, then on the chain's with its last active set,
+the chain's small NLP by IPOPT when a contact changes) and the KKT sensitivity
+(`sensitivity.sensitivity_at`), damped least squares towards the next waypoint:
 
     du = J^T (J J^T + lambda^2 I)^{-1} (x_goal(k + 1) - x_plant(k))
 
@@ -47,7 +48,8 @@ class Controller:
     """The sequential model's equilibrium followed along the commanded inputs, and its Jacobian.
 
     ``predictor``: start each warm step from x + dx dw (`Sensitivity.dx` at the last point);
-    ``newton``: the tube alone by `sensitivity.tube_newton` (else IPOPT); ``stability_every``:
+    ``newton``: the tube and the chain by `sensitivity.tube_newton` and `chain_newton` (else
+    IPOPT warm, as `statics.solve_forward(..., warm=True)` does); ``stability_every``:
     judge the model's equilibrium every that many steps (0: only at the start)."""
 
     def __init__(self, problem, predictor: bool = True, newton: bool = True, stability_every: int = 1):
@@ -97,7 +99,7 @@ class Controller:
 
 
 class Plant:
-    """The coupled model re-solved warm by IPOPT at each step and judged stable at each step.
+    """The coupled model re-solved warm at each step (Newton, else IPOPT) and judged stable at each step.
 
     ``predictor``: start from x + (dx dw) on the variables the coupled model shares with the
     sequential one (the tube and the chain's dipoles and extended balls), with the
