@@ -362,7 +362,9 @@ def main() -> None:
     if args.data:
         d = Path(args.data)
         d.mkdir(parents=True, exist_ok=True)
-        meta = {"units": {"length": "m", "time": "s", "inputs": dict(zip(NAMES, UNITS, strict=True))},
+        meta = {"units": {"length": "m", "time": "s", "inputs": dict(zip(NAMES, UNITS, strict=True)),
+                          "clocks": "*_seconds_per_step and *_breakdown_seconds: wall clock; "
+                                    "cpu_seconds_per_step: this thread's CPU time; means over steps 1.."},
                 "damping": 1e-3, "controller_predictor": not args.no_predictor,
                 "controller_newton": not args.no_newton, "plant_predictor": args.plant_predictor,
                 "plant_newton": not args.plant_ipopt, "plant_step_ipopt_options": not args.plain_ipopt,
