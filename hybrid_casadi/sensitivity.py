@@ -27,6 +27,12 @@ is only piecewise smooth: the one-sided derivatives differ. Such a row is treate
 (the derivative for motions that open the contact) and named in ``weakly_active``; an
 inequality that is active with a nonzero multiplier is held closed (the derivative for motions
 that keep the contact, valid until its multiplier reaches zero). docs/sensitivity.md.
+
+The same KKT systems also move an equilibrium along a path of inputs (a control loop, the
+section "warm steps along a path"): Newton's method on them with the active set held
+(`tube_newton`, `chain_newton`, `kkt_newton`, `sequential_warm_step`) from a first-order
+predictor x + dx dw, IPOPT only when the active set changes (docs/sensitivity.md, closed-loop
+tip control).
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+import time
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -43,6 +50,7 @@ import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from .params import MU0, Problem, cylinder_volume, sphere_volume
+from .solve import SolveReport
 from .stability import to_scipy
 from .validation import ProblemError
 
@@ -573,6 +581,432 @@ def jacobian_object(problem: Problem, model: str = "sequential", wrt=None) -> di
     if fwd.get("reason"):
         out["reason"] = fwd["reason"]
     return out
+
+
+# ---------------------------------------------------------------------- warm steps along a path
+class _Dense:
+    """A CasADi Function of dense outputs evaluated in place (`Function.buffer`): numpy inputs,
+    numpy outputs (copies; a matrix output reshaped from CasADi's column-major order)."""
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self.shapes = [fn.sparsity_out(i).shape for i in range(fn.n_out())]
+        if any(fn.nnz_out(i) != r * c for i, (r, c) in enumerate(self.shapes)):  # pragma: no cover
+            raise RuntimeError("sensitivity: _Dense needs dense outputs")
+        self.buf, self.eval = fn.buffer()
+        for i, a in enumerate(self.args):
+            self.buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self.buf.set_res(i, memoryview(r))
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        for buf, a in zip(self.args, args, strict=True):
+            buf[:] = a
+        self.eval()
+        return [r.reshape(c, n).T.copy() if c > 1 else r.copy()
+                for r, (n, c) in zip(self.res, self.shapes, strict=True)]
+
+
+def _cached(store: dict, fm, build):
+    """``build(fm)``, made once per model and kept in ``store`` (keyed by identity)."""
+    entry = store.get(id(fm))
+    if entry is None or entry[0] is not fm:
+        entry = store[id(fm)] = (fm, build(fm))
+    return entry[1]
+
+
+_OUTPUT_FUNCTIONS: dict = {}
+
+
+def output_values(fm, x, p) -> np.ndarray:
+    """tip, tip_direction and tube_tip_proxy (the rows of `output_names`, SI) at the point
+    (x, p) of ``fm``'s NLP: the values `statics.result_object` reports, without the result."""
+    fn = _cached(_OUTPUT_FUNCTIONS, fm, lambda m: _Dense(ca.Function("out", [m.x_sym, m.p_sym],
+                                                                      [ca.densify(_output_expr(m))])))
+    return fn(np.asarray(x, float), np.asarray(p, float))[0]
+
+
+class _TubeNewton:
+    """The tube-alone KKT residual F_t(y, mu; p_t) = [grad_y (U_t / E_ref + mu^T c) ; c] and
+    its Jacobian K_t (the matrix of `sequential_sensitivity`, step 1), built once; ``lu``
+    keeps the last factorisation (reused by the next call while it converges fast)."""
+
+    def __init__(self, fm):
+        fn = _sequential_functions(fm)
+        tfm = fn.tfm
+        yt, pt = tfm.x_sym, tfm.p_sym
+        mu = ca.SX.sym("mu", fn.n_c)
+        ft = ca.vertcat(ca.gradient(tfm.f_sym + ca.dot(mu, tfm.g_sym), yt), tfm.g_sym)
+        self.residual = _Dense(ca.Function("tube_F", [yt, pt, mu], [ca.densify(ft)]))
+        self.matrix = _Buffered(ca.Function("tube_K", [yt, pt, mu], [ca.jacobian(ft, ca.vertcat(yt, mu))]))
+        mine, theirs = self.matrix.patterns[0], fn.tube.patterns[0]  # the gather order of K_t
+        if not all(np.array_equal(a, b) for a, b in zip(mine[:2], theirs[:2], strict=True)):  # pragma: no cover
+            raise RuntimeError("sensitivity: the tube's KKT pattern differs from the sensitivity's")
+        self.lu = None
+
+
+_TUBE_NEWTON: dict = {}
+
+NEWTON_TOL = 1e-12
+"""`tube_newton` and `chain_newton` stop when the largest KKT residual (dimensionless: energies
+in EI / L, lengths in L) is below this (IPOPT's tolerance here is 1e-10)."""
+
+
+def tube_newton(fm, y, mu, p_tube, tol: float = NEWTON_TOL,
+                max_iter: int = 8) -> tuple[np.ndarray, np.ndarray, int, float] | None:
+    """Newton's method on the tube alone's KKT system, F_t(y, mu; p_t) = 0 (the stationarity
+    of U_t on the kinematics c = 0, paper eq. 7; `sequential_sensitivity`, step 1).
+
+    ``fm`` is the sequential `ForwardModel`, (y, mu) a start (e.g. the last solution moved
+    by its sensitivity, a first-order predictor) and ``p_tube`` the tube's parameter vector.
+    The tube alone has only equality constraints, so a Newton step on the KKT system is
+    IPOPT's step without the barrier. The banded K_t is factorised as in
+    `sequential_sensitivity`; the factorisation of the last call (a nearby point) is reused
+    as long as each step cuts the residual at least tenfold (a chord step), else K_t is
+    factorised afresh at the current point. Returns (y, mu, steps, max |F_t|), or None when
+    the residual does not fall below ``tol`` within ``max_iter`` steps or grows (the caller
+    falls back to IPOPT). Newton finds any stationary point: stability is the caller's test.
+    """
+    fn = _sequential_functions(fm)
+    nt = _cached(_TUBE_NEWTON, fm, _TubeNewton)
+    z = np.concatenate([np.asarray(y, float), np.asarray(mu, float)])
+    ny, perm = fn.ny, fn.perm
+    p_tube = np.asarray(p_tube, float)
+    last, fresh = math.inf, False
+    for it in range(max_iter + 1):
+        F = nt.residual(z[:ny], p_tube, z[ny:])[0]
+        r = float(np.max(np.abs(F)))
+        if not math.isfinite(r):
+            return None
+        if r <= tol:
+            return z[:ny], z[ny:], it, r
+        if it == max_iter or (fresh and r > 0.5 * last):
+            return None  # not converging even with a fresh factorisation
+        if nt.lu is None or r > 0.1 * last:  # refactorise at the current point
+            K = nt.matrix(z[:ny], p_tube, z[ny:])[0]
+            K_p = sp.csc_matrix((K.data[fn.k_gather], fn.k_indices, fn.k_indptr), shape=K.shape)
+            try:
+                nt.lu = spla.splu(K_p, permc_spec="NATURAL")
+            except RuntimeError:
+                nt.lu = None
+                return None
+            fresh = True
+        else:
+            fresh = False
+        last = r
+        step = np.empty_like(z)
+        step[perm] = nt.lu.solve(-F[perm])
+        z = z + step
+    return None  # pragma: no cover - the loop returns
+
+
+class _ChainNewton:
+    """The chain's KKT residual on the fixed tube (the small NLP of `ForwardModel.chain_solve`):
+    grad_z (U_c / E_ref + lambda^T g_c), the rows g_c, the energy U_c / E_ref and the KKT
+    matrix d[grad_z ; g_c]/d(z, lambda) (`sequential_sensitivity`'s K_c), built once."""
+
+    def __init__(self, fm):
+        fn = _sequential_functions(fm)
+        xs = fm.x_sym
+        z = ca.vertcat(*[xs[int(i)] for i in fn.z_idx])
+        rows = ca.vertcat(fm.g_sym[fm.eq_rows], fm.g_sym[fm.ineq_rows])
+        lam = ca.SX.sym("lam", rows.numel())
+        grad = ca.gradient(fm.f_sym + ca.dot(lam, rows), z)
+        self.residual = _Dense(ca.Function("chain_F", [xs, fm.p_sym, lam],
+                                           [ca.densify(grad), ca.densify(rows), ca.densify(fm.f_sym)]))
+        self.matrix = _Dense(ca.Function("chain_K", [xs, fm.p_sym, lam],
+                                         [ca.densify(ca.jacobian(ca.vertcat(grad, rows), ca.vertcat(z, lam)))]))
+
+
+_CHAIN_NEWTON: dict = {}
+
+
+def chain_newton(fm, x, p, lam_chain, tol: float = NEWTON_TOL,
+                 max_iter: int = 8) -> tuple[np.ndarray, np.ndarray, float, int, float] | None:
+    """Newton's method on the chain's KKT system on the fixed tube of ``x`` with the active set
+    held: the equality rows and the inequality (contact) rows strictly active in ``lam_chain``
+    (the last solution's chain multipliers, [equality rows ; inequality rows], IPOPT's signs:
+    lambda < 0 on a closed contact g >= 0) are kept, the others have lambda = 0.
+
+    At the converged point the held active set is checked as the KKT conditions ask: every
+    open contact has g >= 0 and every closed one lambda <= 0; a contact that would open or
+    close (the active set changes) returns None, as does no convergence (the caller then
+    solves the chain's NLP by IPOPT, which finds the new active set). Returns (chain
+    variables z, multipliers lambda, energy U_c / E_ref, steps, max residual) or None.
+    """
+    fn = _sequential_functions(fm)
+    cn = _cached(_CHAIN_NEWTON, fm, _ChainNewton)
+    x = np.array(x, float)
+    p = np.asarray(p, float)
+    lam = np.array(lam_chain, float)
+    n_eq, nz = fn.n_eq, fn.nz
+    ineq = np.arange(n_eq, lam.size)
+    closed = ineq[lam[ineq] < -ACTIVE_LAMBDA]
+    opened = np.setdiff1d(ineq, closed)
+    lam[opened] = 0.0
+    held = np.concatenate([np.arange(n_eq), closed]).astype(int)
+    keep = np.concatenate([np.arange(nz), nz + held]).astype(int)
+    last = math.inf
+    for it in range(max_iter + 1):
+        grad, g, f = cn.residual(x, p, lam)
+        F = np.concatenate([grad, g[held]])
+        r = float(np.max(np.abs(F)))
+        if not math.isfinite(r) or r > 10.0 * last:
+            return None
+        if r <= tol:
+            if np.any(g[opened] < -tol) or np.any(lam[closed] > 0.0):
+                return None  # the active set changed: IPOPT decides
+            return x[fn.z_idx], lam, float(f[0]), it, r
+        if it == max_iter:
+            return None
+        last = r
+        K = cn.matrix(x, p, lam)[0][np.ix_(keep, keep)]
+        try:
+            step = np.linalg.solve(K, -F)
+        except np.linalg.LinAlgError:
+            return None
+        x[fn.z_idx] += step[:nz]
+        lam[held] += step[nz:]
+    return None  # pragma: no cover - the loop returns
+
+
+class _KKTNewton:
+    """Newton's method on the KKT system of one whole NLP (coupled or tube model): the solver's
+    own Hessian of the Lagrangian (upper triangle), constraint Jacobian and objective gradient,
+    evaluated in place; per active set a reverse Cuthill-McKee order of the KKT matrix and
+    the gather map of its nonzeros (built once); the last LU factorisation kept for reuse."""
+
+    def __init__(self, fm):
+        solver = fm.nlp.solver
+        self.fm = fm
+        self.hess = solver.get_function("nlp_hess_l")
+        self.jac = solver.get_function("nlp_jac_g")
+        self.grad = solver.get_function("nlp_grad_f")
+        nx, ng = fm.nlp.nx, fm.nlp.ng
+        self.nx, self.ng = nx, ng
+        hs, js = self.hess.sparsity_out(0), self.jac.sparsity_out(1)
+        self.h_col, self.h_row = (np.asarray(a) for a in hs.get_ccs())
+        self.j_col, self.j_row = (np.asarray(a) for a in js.get_ccs())
+        self.h_nz, self.j_nz = np.zeros(hs.nnz()), np.zeros(js.nnz())
+        self.g, self.grad_f, self.f = np.zeros(ng), np.zeros(nx), np.zeros(1)
+        self.x_in, self.p_in, self.lam_in, self.one = np.zeros(nx), np.zeros(fm.par.size), np.zeros(ng), np.ones(1)
+        self.h_buf, self.h_eval = self.hess.buffer()
+        for i, a in enumerate((self.x_in, self.p_in, self.one, self.lam_in)):
+            self.h_buf.set_arg(i, memoryview(a))
+        self.h_buf.set_res(0, memoryview(self.h_nz))
+        self.j_buf, self.j_eval = self.jac.buffer()
+        self.g_buf, self.g_eval = self.grad.buffer()
+        for buf in (self.j_buf, self.g_buf):
+            buf.set_arg(0, memoryview(self.x_in))
+            buf.set_arg(1, memoryview(self.p_in))
+        self.j_buf.set_res(0, memoryview(self.g))
+        self.j_buf.set_res(1, memoryview(self.j_nz))
+        self.g_buf.set_res(0, memoryview(self.f))
+        self.g_buf.set_res(1, memoryview(self.grad_f))
+        h_cols = np.repeat(np.arange(nx), np.diff(self.h_col))
+        self.h_rc = (self.h_row, h_cols)
+        self.j_rc = (self.j_row, np.repeat(np.arange(nx), np.diff(self.j_col)))
+        self.layouts: dict = {}
+        self.lu = None  # (active-set key, SuperLU)
+
+    def residual_parts(self, x, p) -> tuple[np.ndarray, np.ndarray, sp.csc_matrix]:
+        """g, grad f and the constraint Jacobian J (CSC) at (x, p)."""
+        self.x_in[:] = x
+        self.p_in[:] = p
+        self.j_eval()
+        self.g_eval()
+        J = sp.csc_matrix((self.j_nz.copy(), self.j_row, self.j_col), shape=(self.ng, self.nx))
+        return self.g.copy(), self.grad_f.copy(), J
+
+    def layout(self, held: np.ndarray) -> tuple:
+        """(permutation, gather map, CSC indices, indptr) of the KKT matrix [[H, J_A^T], [J_A, 0]]
+        for the held rows A, built once per active set."""
+        key = held.tobytes()
+        if key not in self.layouts:
+            nx = self.nx
+            where = -np.ones(self.ng, dtype=int)
+            where[held] = np.arange(held.size)
+            hr, hc = self.h_rc
+            off = hr != hc
+            jr, jc = self.j_rc
+            sel = where[jr] >= 0
+            nh = hr.size
+            src_h, src_j = np.arange(nh), nh + np.flatnonzero(sel)
+            rows = np.concatenate([hr, hc[off], nx + where[jr[sel]], jc[sel]])
+            cols = np.concatenate([hc, hr[off], jc[sel], nx + where[jr[sel]]])
+            data = np.concatenate([src_h, src_h[off], src_j, src_j]).astype(float) + 1.0
+            n = nx + held.size
+            K = sp.csc_matrix((data, (rows, cols)), shape=(n, n))
+            perm = reverse_cuthill_mckee(K.tocsr(), symmetric_mode=True)
+            Kp = K[perm][:, perm].tocsc()
+            Kp.sort_indices()
+            self.layouts[key] = (perm, Kp.data.astype(np.int64) - 1, Kp.indices.copy(), Kp.indptr.copy())
+        return self.layouts[key]
+
+    def factorise(self, x, p, lam, held: np.ndarray) -> None:
+        perm, gather, indices, indptr = self.layout(held)
+        self.x_in[:] = x
+        self.p_in[:] = p
+        self.lam_in[:] = lam
+        self.h_eval()
+        self.j_eval()
+        src = np.concatenate([self.h_nz, self.j_nz])
+        n = self.nx + held.size
+        K = sp.csc_matrix((src[gather], indices, indptr), shape=(n, n))
+        self.lu = (held.tobytes(), spla.splu(K, permc_spec="NATURAL"), perm)
+
+
+_KKT_NEWTON: dict = {}
+
+
+def kkt_newton(fm, x, p, lam_g, tol: float = NEWTON_TOL,
+               max_iter: int = 10) -> tuple[np.ndarray, np.ndarray, int, float] | None:
+    """Newton's method on the KKT system of ``fm``'s whole NLP (the coupled model's, or the
+    tube's) with the active set of ``lam_g`` held: every equality row and the inequality
+    (contact) rows with lambda < 0 (IPOPT's sign for a closed g >= 0); the other rows get
+    lambda = 0. The residual [grad f + J^T lambda ; g_A] uses the solver's own derivative
+    functions; the KKT matrix [[H, J_A^T], [J_A, 0]] is put in a reverse Cuthill-McKee order
+    (banded along the tube with the chain's block at its end) and factorised by SuperLU
+    without further ordering. The factorisation of the last call is reused (chord steps)
+    while each step cuts the residual tenfold, else refreshed at the current point.
+
+    At convergence the held active set is checked (open contacts g >= 0, closed ones lambda
+    <= 0); an active-set change or no convergence returns None (the caller solves by IPOPT).
+    Returns (x, lambda_g, steps, max residual) or None. Stability is the caller's test.
+    """
+    kn = _cached(_KKT_NEWTON, fm, _KKTNewton)
+    x = np.array(x, float)
+    p = np.asarray(p, float)
+    lam = np.array(lam_g, float)
+    ineq = np.arange(kn.ng)[fm.ineq_rows]
+    closed = ineq[lam[ineq] < -ACTIVE_LAMBDA]
+    opened = np.setdiff1d(ineq, closed)
+    lam[opened] = 0.0
+    held = np.concatenate([np.arange(fm.ineq_rows.start), closed]).astype(int)
+    key = held.tobytes()
+    nx = kn.nx
+    last, fresh = math.inf, False
+    for it in range(max_iter + 1):
+        g, grad_f, J = kn.residual_parts(x, p)
+        F = np.concatenate([grad_f + J.T @ lam, g[held] - fm.nlp.lbg[held]])
+        r = float(np.max(np.abs(F)))
+        if not math.isfinite(r):
+            return None
+        if r <= tol:
+            if np.any(g[opened] < fm.nlp.lbg[opened] - tol) or np.any(lam[closed] > 0.0):
+                return None  # the active set changed: IPOPT decides
+            return x, lam, it, r
+        if it == max_iter or (fresh and r > 0.5 * last):
+            return None
+        if kn.lu is None or kn.lu[0] != key or r > 0.1 * last:
+            try:
+                kn.factorise(x, p, lam, held)
+            except RuntimeError:
+                kn.lu = None
+                return None
+            fresh = True
+        else:
+            fresh = False
+        last = r
+        _, lu, perm = kn.lu
+        step = np.empty(nx + held.size)
+        step[perm] = lu.solve(-F[perm])
+        x = x + step[:nx]
+        lam[held] += step[nx:]
+    return None  # pragma: no cover - the loop returns
+
+
+STEP_IPOPT = {"ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0}
+"""IPOPT options of `step_solve` on top of `CompiledNLP`'s warm ones: MUMPS without its
+scaling, which a warm step from a converged neighbour does not need (the coupled plant of
+scripts/control_demo.py: 3 iterations either way, about 15 % less time, the same answers to
+1e-14 m; docs/sensitivity.md)."""
+
+_STEP_SOLVERS: dict = {}
+
+
+def step_solve(nlp, x0, p, lam_g0, lam_x0) -> SolveReport:
+    """One warm IPOPT solve of a `CompiledNLP` for a small step along a path (a control loop):
+    its warm options (capped at `solve.WARM_MAX_ITER` iterations) plus `STEP_IPOPT`, its own
+    derivative functions, the same `SolveReport`. The solver is built once per NLP."""
+    from . import interrupts
+    from .solve import SUCCESS
+
+    entry = _STEP_SOLVERS.get(id(nlp))
+    if entry is None or entry[0] is not nlp:
+        options = nlp._kind_options("warm")
+        options.update(STEP_IPOPT)
+        entry = _STEP_SOLVERS[id(nlp)] = (nlp, ca.nlpsol("solver_step", "ipopt", nlp._nlp, options))
+    solver = entry[1]
+    t0 = time.perf_counter()
+    sol = solver(x0=x0, p=p, lbg=nlp.lbg, ubg=nlp.ubg, lam_g0=lam_g0, lam_x0=lam_x0)
+    seconds = time.perf_counter() - t0
+    interrupts.check()  # CasADi swallows a KeyboardInterrupt raised inside IPOPT
+    stats = solver.stats()
+    g = np.asarray(sol["g"]).ravel()
+    viol = np.maximum(nlp.lbg - g, 0) + np.maximum(g - nlp.ubg, 0)
+    return SolveReport(x=np.asarray(sol["x"]).ravel(), lam_g=np.asarray(sol["lam_g"]).ravel(),
+                       lam_x=np.asarray(sol["lam_x"]).ravel(), f=float(sol["f"]),
+                       success=stats["return_status"] in SUCCESS, status=stats["return_status"],
+                       iterations=int(stats.get("iter_count", -1)), seconds=seconds,
+                       max_violation=float(viol.max()) if viol.size else 0.0)
+
+
+def sequential_warm_step(problem: Problem, fm, nodes_s, rep, x_start=None,
+                         newton: bool = True) -> tuple[SolveReport, np.ndarray, int, int] | None:
+    """The sequential equilibrium at ``problem``'s parameters, warm from a solved nearby point.
+
+    ``rep`` is the last report of the sequential ``fm`` (from `statics.solve_forward` or this
+    function; its ``lam_g`` carries the chain rows' multipliers), ``x_start`` a start for the NLP variables
+    (default ``rep.x``; a first-order predictor ``rep.x + dx dw`` from `Sensitivity.dx`). The
+    tube alone is solved by `tube_newton` (``newton=False``: IPOPT warm from the start and its
+    multipliers mu), then the chain on it by its small NLP warm from ``rep``'s chain
+    multipliers (`ForwardModel.chain_solve`; with ``newton``, first `chain_newton` on the last
+    active set, IPOPT only when the active set changes), combined as
+    `ForwardModel.sequential_report` does. Returns (report, parameter vector, tube
+    iterations, chain iterations) or None when a solve fails (the caller re-solves cold).
+    Neither stability nor the discretisation error is judged here (`ForwardModel.judge`,
+    `statics.discretisation_error`).
+    """
+    fn = _sequential_functions(fm)
+    tfm = fn.tfm
+    x0 = np.array(rep.x if x_start is None else x_start, float)
+    p_tube = tfm.parameters(problem, nodes_s)
+    p = fm.parameters(problem, nodes_s)
+    ny = fn.ny
+    if newton:
+        out = tube_newton(fm, x0[:ny], x0[fn.lam_slice], p_tube)
+        if out is None:
+            return None
+        y, mu, iterations, residual = out
+        tube_rep = SolveReport(x=y, lam_g=mu, lam_x=np.zeros(ny), f=math.nan, success=True,
+                               status="Newton", iterations=iterations, seconds=0.0, max_violation=residual)
+    else:
+        tube_rep = tfm.nlp.solve(x0[:ny], p_tube, lam_g0=x0[fn.lam_slice], lam_x0=np.zeros(ny))
+        if not tube_rep.success:
+            return None
+    x0[:ny] = tube_rep.x
+    x0[fn.lam_slice] = tube_rep.lam_g
+    # the chain rows' multipliers ([equality ; inequality], as `sequential_report` stores them)
+    lam_chain = np.concatenate([rep.lam_g[fm.eq_rows], rep.lam_g[fm.ineq_rows]])
+    lam_x_chain = getattr(rep, "chain_lam_x", None)
+    chain_rep = None
+    if newton:
+        out = chain_newton(fm, x0, p, lam_chain)
+        if out is not None:
+            z, lam, f, iterations, residual = out
+            chain_rep = SolveReport(x=z, lam_g=lam, lam_x=np.zeros(z.size), f=f, success=True,
+                                    status="Newton", iterations=iterations, seconds=0.0, max_violation=residual)
+    if chain_rep is None:
+        chain_rep = fm.chain_solve(x0, p, lam_chain0=lam_chain, lam_x0=lam_x_chain)
+        if not chain_rep.success:
+            return None
+    out_rep = fm.sequential_report(x0, p, tube_rep, chain_rep)
+    if not out_rep.success or out_rep.max_violation > 1e-8:
+        return None
+    return out_rep, p, tube_rep.iterations, chain_rep.iterations
 
 
 # ---------------------------------------------------------------------- result object
