@@ -1,5 +1,5 @@
-"""Newton's method on the KKT conditions of a small NLP with its active set held fixed: the
-fast path of warm re-solves (`CompiledNLP.solve`, ``fast=True``).
+"""Newton's method on the KKT conditions of an NLP with its active set held fixed: the fast
+path of warm re-solves (`CompiledNLP.solve`, ``fast=True``).
 
 Near a known KKT point (x, lambda) of min f(x; p) s.t. lbg <= g(x; p) <= ubg whose active set
 A does not change, the solution for a nearby p is the root of the square system
@@ -10,10 +10,16 @@ A does not change, the solution for a nearby p is the root of the square system
 a_i = 1 for an equality or active row (b_i its bound), a_i = 0 for an inactive inequality
 (lambda_i = 0): the KKT conditions with the active rows as equalities (Nocedal & Wright 2006,
 section 12.3). Newton's method on F converges quadratically from a close start; each step is
-one dense factorisation of dF/d(x, lambda), which is cheap only for small NLPs (the chain's
-NLP of the sequential model: 42 unknowns and 61 rows for the paper's robot, 0.1 ms a step).
-For the tube's collocation (1080 KKT unknowns) the measured sparse variants were no faster
-than IPOPT's own warm start (docs/performance.md), so large NLPs do not use this path.
+one factorisation of dF/d(x, lambda). Two implementations:
+
+* `KKTNewton` (dense, NLPs up to `MAX_SIZE` variables + rows: the sequential model's chain
+  NLP, 42 unknowns and 61 rows for the paper's robot, 0.1 ms a step);
+* `SparseKKTNewton` (the tube's collocation and the coupled model: 1100-1200 KKT unknowns):
+  the solver's own Hessian and constraint Jacobian, the KKT matrix of the held rows in a
+  reverse Cuthill-McKee order (banded along the tube, the chain's block at its end, built
+  once per active set) factorised by SuperLU without further ordering, the factorisation
+  reused for chord steps while each step cuts the residual a hundredfold (a general sparse LU with
+  its own ordering was no faster than IPOPT's warm start, docs/performance.md).
 
 A Newton root is accepted only if it is a KKT point of the NLP with the same active set:
 residual below `RESIDUAL_TOL`, every inactive inequality within its bounds, every active
@@ -25,6 +31,8 @@ equilibrium's stability afterwards (`hybrid_casadi.statics.ForwardModel.judge`).
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 import numpy as np
 
@@ -33,11 +41,15 @@ from .stability import single_thread
 MAX_SIZE = 400
 """Largest KKT system (variables + rows) the dense fast path is built for."""
 MAX_STEPS = 8
-RESIDUAL_TOL = 1e-13
+RESIDUAL_TOL = 1e-12
 """Largest |F| entry of an accepted root (the NLPs here are scaled to O(1) energies)."""
 FEASIBILITY_TOL = 1e-12
 ACTIVE_LAMBDA = 1e-10
 """An inequality of the warm start with |lambda| above this is held active."""
+CHORD_RATIO = 0.01
+"""`SparseKKTNewton` keeps its last factorisation (a chord step) while each step cuts the
+residual at least this much; a fresh factorisation converges quadratically (at 0.1, chord
+steps were seen creeping at about 0.07 a step)."""
 STATUS = "Newton_Converged"
 """`SolveReport.status` of a fast-path solve (counts as success)."""
 
@@ -124,3 +136,142 @@ class KKTNewton:
         if np.any(lam[lower] > ACTIVE_LAMBDA) or np.any(lam[held & upper] < -ACTIVE_LAMBDA):
             return None  # a held contact pulls: it opens, the active set changed
         return x, lam, float(self._out[3][0]), step, res
+
+
+class SparseKKTNewton:
+    """The sparse Newton fast path of one `CompiledNLP` whose inequalities are all of the form
+    g >= lbg (the forward statics' contacts): the solver's own derivative functions evaluated
+    in place, the held rows' KKT matrix [[H, J_A^T], [J_A, 0]] in a reverse Cuthill-McKee
+    order built once per active set, the last factorisation kept for chord steps."""
+
+    def __init__(self, nlp):
+        import scipy.sparse as sp
+        from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+        self._sp, self._rcm = sp, reverse_cuthill_mckee
+        solver = nlp.solver
+        self.lbg = nlp.lbg
+        self.ineq = np.flatnonzero(nlp.lbg != nlp.ubg)
+        self.usable = bool(np.all(np.isinf(nlp.ubg[self.ineq]))) if self.ineq.size else True
+        self.eq = np.flatnonzero(nlp.lbg == nlp.ubg)
+        hess, jac, grad = (solver.get_function(n) for n in ("nlp_hess_l", "nlp_jac_g", "nlp_grad_f"))
+        nx, ng = nlp.nx, nlp.ng
+        self.nx, self.ng = nx, ng
+        hs, js = hess.sparsity_out(0), jac.sparsity_out(1)
+        h_col, h_row = (np.asarray(a) for a in hs.get_ccs())
+        self.j_col, self.j_row = (np.asarray(a) for a in js.get_ccs())
+        self.h_nz, self.j_nz = np.zeros(hs.nnz()), np.zeros(js.nnz())
+        self.g, self.grad_f, self.f = np.zeros(ng), np.zeros(nx), np.zeros(1)
+        self.x_in, self.p_in, self.lam_in = np.zeros(nx), np.zeros(hess.nnz_in(1)), np.zeros(ng)
+        self._one = np.ones(1)
+        self._h_buf, self._h_eval = hess.buffer()
+        for i, a in enumerate((self.x_in, self.p_in, self._one, self.lam_in)):
+            self._h_buf.set_arg(i, memoryview(a))
+        self._h_buf.set_res(0, memoryview(self.h_nz))
+        self._j_buf, self._j_eval = jac.buffer()
+        self._g_buf, self._g_eval = grad.buffer()
+        for buf in (self._j_buf, self._g_buf):
+            buf.set_arg(0, memoryview(self.x_in))
+            buf.set_arg(1, memoryview(self.p_in))
+        self._j_buf.set_res(0, memoryview(self.g))
+        self._j_buf.set_res(1, memoryview(self.j_nz))
+        self._g_buf.set_res(0, memoryview(self.f))
+        self._g_buf.set_res(1, memoryview(self.grad_f))
+        self.h_rc = (h_row, np.repeat(np.arange(nx), np.diff(h_col)))
+        self.j_rc = (self.j_row, np.repeat(np.arange(nx), np.diff(self.j_col)))
+        self.layouts: dict = {}
+        self.lu = None  # (active-set key, SuperLU, permutation)
+
+    def _residual_parts(self, x, p):
+        """g, grad f, f and the constraint Jacobian J (CSC) at (x, p)."""
+        self.x_in[:] = x
+        self.p_in[:] = p
+        self._j_eval()
+        self._g_eval()
+        J = self._sp.csc_matrix((self.j_nz, self.j_row, self.j_col), shape=(self.ng, self.nx))
+        return self.g.copy(), self.grad_f.copy(), float(self.f[0]), J
+
+    def _layout(self, held: np.ndarray) -> tuple:
+        """(permutation, gather map, CSC indices, indptr) of the held rows' KKT matrix."""
+        key = held.tobytes()
+        if key not in self.layouts:
+            sp, nx = self._sp, self.nx
+            where = -np.ones(self.ng, dtype=int)
+            where[held] = np.arange(held.size)
+            hr, hc = self.h_rc
+            off = hr != hc
+            jr, jc = self.j_rc
+            sel = where[jr] >= 0
+            nh = hr.size
+            src_h, src_j = np.arange(nh), nh + np.flatnonzero(sel)
+            rows = np.concatenate([hr, hc[off], nx + where[jr[sel]], jc[sel]])
+            cols = np.concatenate([hc, hr[off], jc[sel], nx + where[jr[sel]]])
+            data = np.concatenate([src_h, src_h[off], src_j, src_j]).astype(float) + 1.0
+            n = nx + held.size
+            K = sp.csc_matrix((data, (rows, cols)), shape=(n, n))
+            perm = self._rcm(K.tocsr(), symmetric_mode=True)
+            Kp = K[perm][:, perm].tocsc()
+            Kp.sort_indices()
+            self.layouts[key] = (perm, Kp.data.astype(np.int64) - 1, Kp.indices.copy(), Kp.indptr.copy())
+        return self.layouts[key]
+
+    def _factorise(self, x, p, lam, held: np.ndarray) -> None:
+        import scipy.sparse.linalg as spla
+
+        perm, gather, indices, indptr = self._layout(held)
+        self.x_in[:] = x
+        self.p_in[:] = p
+        self.lam_in[:] = lam
+        self._h_eval()
+        self._j_eval()
+        src = np.concatenate([self.h_nz, self.j_nz])
+        n = self.nx + held.size
+        K = self._sp.csc_matrix((src[gather], indices, indptr), shape=(n, n))
+        self.lu = (held.tobytes(), spla.splu(K, permc_spec="NATURAL"), perm)
+
+    def solve(self, x0, lam0, p, tol: float = RESIDUAL_TOL, max_steps: int = 10):
+        """Newton from (x0, lam0) at p with lam0's active set (every equality row, and the
+        inequality rows with lambda < 0: closed contacts g >= lbg; the others get lambda = 0).
+        Returns (x, lam_g, f, steps, residual) for an accepted root (open rows feasible, closed
+        ones pushing), or None (no convergence, or the active set changed)."""
+        if not self.usable:
+            return None
+        with single_thread():
+            return self._solve(np.array(x0, float), np.array(lam0, float), np.asarray(p, float), tol, max_steps)
+
+    def _solve(self, x, lam, p, tol, max_steps):
+        closed = self.ineq[lam[self.ineq] < -ACTIVE_LAMBDA]
+        opened = np.setdiff1d(self.ineq, closed)
+        lam[opened] = 0.0
+        held = np.sort(np.concatenate([self.eq, closed])).astype(int)
+        key = held.tobytes()
+        nx = self.nx
+        last, fresh = math.inf, False
+        for step_count in range(max_steps + 1):
+            g, grad_f, f, J = self._residual_parts(x, p)
+            F = np.concatenate([grad_f + J.T @ lam, g[held] - self.lbg[held]])
+            r = float(np.max(np.abs(F)))
+            if not math.isfinite(r):
+                return None
+            if r <= tol:
+                if np.any(g[opened] < self.lbg[opened] - FEASIBILITY_TOL) or np.any(lam[closed] > 0.0):
+                    return None  # a contact opens or closes: the active set changed
+                return x, lam, f, step_count, r
+            if step_count == max_steps or (fresh and r > 0.5 * last):
+                return None  # not converging even with a fresh factorisation
+            if self.lu is None or self.lu[0] != key or r > CHORD_RATIO * last:
+                try:
+                    self._factorise(x, p, lam, held)
+                except RuntimeError:
+                    self.lu = None
+                    return None
+                fresh = True
+            else:
+                fresh = False
+            last = r
+            _, lu, perm = self.lu
+            step = np.empty(nx + held.size)
+            step[perm] = lu.solve(-F[perm])
+            x = x + step[:nx]
+            lam[held] += step[nx:]
+        return None  # pragma: no cover - the loop returns

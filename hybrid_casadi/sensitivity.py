@@ -702,33 +702,12 @@ def tube_newton(fm, y, mu, p_tube, tol: float = NEWTON_TOL,
     return None  # pragma: no cover - the loop returns
 
 
-class _ChainNewton:
-    """The chain's KKT residual on the fixed tube (the small NLP of `ForwardModel.chain_solve`):
-    grad_z (U_c / E_ref + lambda^T g_c), the rows g_c, the energy U_c / E_ref and the KKT
-    matrix d[grad_z ; g_c]/d(z, lambda) (`sequential_sensitivity`'s K_c), built once."""
-
-    def __init__(self, fm):
-        fn = _sequential_functions(fm)
-        xs = fm.x_sym
-        z = ca.vertcat(*[xs[int(i)] for i in fn.z_idx])
-        rows = ca.vertcat(fm.g_sym[fm.eq_rows], fm.g_sym[fm.ineq_rows])
-        lam = ca.SX.sym("lam", rows.numel())
-        grad = ca.gradient(fm.f_sym + ca.dot(lam, rows), z)
-        self.residual = _Dense(ca.Function("chain_F", [xs, fm.p_sym, lam],
-                                           [ca.densify(grad), ca.densify(rows), ca.densify(fm.f_sym)]))
-        self.matrix = _Dense(ca.Function("chain_K", [xs, fm.p_sym, lam],
-                                         [ca.densify(ca.jacobian(ca.vertcat(grad, rows), ca.vertcat(z, lam)))]))
-
-
-_CHAIN_NEWTON: dict = {}
-
-
-def chain_newton(fm, x, p, lam_chain, tol: float = NEWTON_TOL,
-                 max_iter: int = 8) -> tuple[np.ndarray, np.ndarray, float, int, float] | None:
+def chain_newton(fm, x, p, lam_chain) -> tuple[np.ndarray, np.ndarray, float, int, float] | None:
     """Newton's method on the chain's KKT system on the fixed tube of ``x`` with the active set
     held: the equality rows and the inequality (contact) rows strictly active in ``lam_chain``
     (the last solution's chain multipliers, [equality rows ; inequality rows], IPOPT's signs:
-    lambda < 0 on a closed contact g >= 0) are kept, the others have lambda = 0.
+    lambda < 0 on a closed contact g >= 0) are kept, the others have lambda = 0
+    (`statics.ForwardModel.chain_newton_root`, `hybrid_casadi.newton.KKTNewton`).
 
     At the converged point the held active set is checked as the KKT conditions ask: every
     open contact has g >= 0 and every closed one lambda <= 0; a contact that would open or
@@ -736,186 +715,25 @@ def chain_newton(fm, x, p, lam_chain, tol: float = NEWTON_TOL,
     solves the chain's NLP by IPOPT, which finds the new active set). Returns (chain
     variables z, multipliers lambda, energy U_c / E_ref, steps, max residual) or None.
     """
-    fn = _sequential_functions(fm)
-    cn = _cached(_CHAIN_NEWTON, fm, _ChainNewton)
-    x = np.array(x, float)
-    p = np.asarray(p, float)
-    lam = np.array(lam_chain, float)
-    n_eq, nz = fn.n_eq, fn.nz
-    ineq = np.arange(n_eq, lam.size)
-    closed = ineq[lam[ineq] < -ACTIVE_LAMBDA]
-    opened = np.setdiff1d(ineq, closed)
-    lam[opened] = 0.0
-    held = np.concatenate([np.arange(n_eq), closed]).astype(int)
-    keep = np.concatenate([np.arange(nz), nz + held]).astype(int)
-    last = math.inf
-    for it in range(max_iter + 1):
-        grad, g, f = cn.residual(x, p, lam)
-        F = np.concatenate([grad, g[held]])
-        r = float(np.max(np.abs(F)))
-        if not math.isfinite(r) or r > 10.0 * last:
-            return None
-        if r <= tol:
-            if np.any(g[opened] < -tol) or np.any(lam[closed] > 0.0):
-                return None  # the active set changed: IPOPT decides
-            return x[fn.z_idx], lam, float(f[0]), it, r
-        if it == max_iter:
-            return None
-        last = r
-        K = cn.matrix(x, p, lam)[0][np.ix_(keep, keep)]
-        try:
-            step = np.linalg.solve(K, -F)
-        except np.linalg.LinAlgError:
-            return None
-        x[fn.z_idx] += step[:nz]
-        lam[held] += step[nz:]
-    return None  # pragma: no cover - the loop returns
+    return fm.chain_newton_root(x, p, lam_chain)
 
 
-class _KKTNewton:
-    """Newton's method on the KKT system of one whole NLP (coupled or tube model): the solver's
-    own Hessian of the Lagrangian (upper triangle), constraint Jacobian and objective gradient,
-    evaluated in place; per active set a reverse Cuthill-McKee order of the KKT matrix and
-    the gather map of its nonzeros (built once); the last LU factorisation kept for reuse."""
-
-    def __init__(self, fm):
-        solver = fm.nlp.solver
-        self.fm = fm
-        self.hess = solver.get_function("nlp_hess_l")
-        self.jac = solver.get_function("nlp_jac_g")
-        self.grad = solver.get_function("nlp_grad_f")
-        nx, ng = fm.nlp.nx, fm.nlp.ng
-        self.nx, self.ng = nx, ng
-        hs, js = self.hess.sparsity_out(0), self.jac.sparsity_out(1)
-        self.h_col, self.h_row = (np.asarray(a) for a in hs.get_ccs())
-        self.j_col, self.j_row = (np.asarray(a) for a in js.get_ccs())
-        self.h_nz, self.j_nz = np.zeros(hs.nnz()), np.zeros(js.nnz())
-        self.g, self.grad_f, self.f = np.zeros(ng), np.zeros(nx), np.zeros(1)
-        self.x_in, self.p_in, self.lam_in, self.one = np.zeros(nx), np.zeros(fm.par.size), np.zeros(ng), np.ones(1)
-        self.h_buf, self.h_eval = self.hess.buffer()
-        for i, a in enumerate((self.x_in, self.p_in, self.one, self.lam_in)):
-            self.h_buf.set_arg(i, memoryview(a))
-        self.h_buf.set_res(0, memoryview(self.h_nz))
-        self.j_buf, self.j_eval = self.jac.buffer()
-        self.g_buf, self.g_eval = self.grad.buffer()
-        for buf in (self.j_buf, self.g_buf):
-            buf.set_arg(0, memoryview(self.x_in))
-            buf.set_arg(1, memoryview(self.p_in))
-        self.j_buf.set_res(0, memoryview(self.g))
-        self.j_buf.set_res(1, memoryview(self.j_nz))
-        self.g_buf.set_res(0, memoryview(self.f))
-        self.g_buf.set_res(1, memoryview(self.grad_f))
-        h_cols = np.repeat(np.arange(nx), np.diff(self.h_col))
-        self.h_rc = (self.h_row, h_cols)
-        self.j_rc = (self.j_row, np.repeat(np.arange(nx), np.diff(self.j_col)))
-        self.layouts: dict = {}
-        self.lu = None  # (active-set key, SuperLU)
-
-    def residual_parts(self, x, p) -> tuple[np.ndarray, np.ndarray, sp.csc_matrix]:
-        """g, grad f and the constraint Jacobian J (CSC) at (x, p)."""
-        self.x_in[:] = x
-        self.p_in[:] = p
-        self.j_eval()
-        self.g_eval()
-        J = sp.csc_matrix((self.j_nz.copy(), self.j_row, self.j_col), shape=(self.ng, self.nx))
-        return self.g.copy(), self.grad_f.copy(), J
-
-    def layout(self, held: np.ndarray) -> tuple:
-        """(permutation, gather map, CSC indices, indptr) of the KKT matrix [[H, J_A^T], [J_A, 0]]
-        for the held rows A, built once per active set."""
-        key = held.tobytes()
-        if key not in self.layouts:
-            nx = self.nx
-            where = -np.ones(self.ng, dtype=int)
-            where[held] = np.arange(held.size)
-            hr, hc = self.h_rc
-            off = hr != hc
-            jr, jc = self.j_rc
-            sel = where[jr] >= 0
-            nh = hr.size
-            src_h, src_j = np.arange(nh), nh + np.flatnonzero(sel)
-            rows = np.concatenate([hr, hc[off], nx + where[jr[sel]], jc[sel]])
-            cols = np.concatenate([hc, hr[off], jc[sel], nx + where[jr[sel]]])
-            data = np.concatenate([src_h, src_h[off], src_j, src_j]).astype(float) + 1.0
-            n = nx + held.size
-            K = sp.csc_matrix((data, (rows, cols)), shape=(n, n))
-            perm = reverse_cuthill_mckee(K.tocsr(), symmetric_mode=True)
-            Kp = K[perm][:, perm].tocsc()
-            Kp.sort_indices()
-            self.layouts[key] = (perm, Kp.data.astype(np.int64) - 1, Kp.indices.copy(), Kp.indptr.copy())
-        return self.layouts[key]
-
-    def factorise(self, x, p, lam, held: np.ndarray) -> None:
-        perm, gather, indices, indptr = self.layout(held)
-        self.x_in[:] = x
-        self.p_in[:] = p
-        self.lam_in[:] = lam
-        self.h_eval()
-        self.j_eval()
-        src = np.concatenate([self.h_nz, self.j_nz])
-        n = self.nx + held.size
-        K = sp.csc_matrix((src[gather], indices, indptr), shape=(n, n))
-        self.lu = (held.tobytes(), spla.splu(K, permc_spec="NATURAL"), perm)
-
-
-_KKT_NEWTON: dict = {}
-
-
-def kkt_newton(fm, x, p, lam_g, tol: float = NEWTON_TOL,
-               max_iter: int = 10) -> tuple[np.ndarray, np.ndarray, int, float] | None:
+def kkt_newton(fm, x, p, lam_g) -> tuple[np.ndarray, np.ndarray, int, float] | None:
     """Newton's method on the KKT system of ``fm``'s whole NLP (the coupled model's, or the
     tube's) with the active set of ``lam_g`` held: every equality row and the inequality
     (contact) rows with lambda < 0 (IPOPT's sign for a closed g >= 0); the other rows get
-    lambda = 0. The residual [grad f + J^T lambda ; g_A] uses the solver's own derivative
-    functions; the KKT matrix [[H, J_A^T], [J_A, 0]] is put in a reverse Cuthill-McKee order
-    (banded along the tube with the chain's block at its end) and factorised by SuperLU
-    without further ordering. The factorisation of the last call is reused (chord steps)
-    while each step cuts the residual tenfold, else refreshed at the current point.
+    lambda = 0 (`hybrid_casadi.newton.SparseKKTNewton`: the solver's own derivatives, the KKT
+    matrix in a reverse Cuthill-McKee order, chord steps on the last factorisation).
 
     At convergence the held active set is checked (open contacts g >= 0, closed ones lambda
     <= 0); an active-set change or no convergence returns None (the caller solves by IPOPT).
     Returns (x, lambda_g, steps, max residual) or None. Stability is the caller's test.
     """
-    kn = _cached(_KKT_NEWTON, fm, _KKTNewton)
-    x = np.array(x, float)
-    p = np.asarray(p, float)
-    lam = np.array(lam_g, float)
-    ineq = np.arange(kn.ng)[fm.ineq_rows]
-    closed = ineq[lam[ineq] < -ACTIVE_LAMBDA]
-    opened = np.setdiff1d(ineq, closed)
-    lam[opened] = 0.0
-    held = np.concatenate([np.arange(fm.ineq_rows.start), closed]).astype(int)
-    key = held.tobytes()
-    nx = kn.nx
-    last, fresh = math.inf, False
-    for it in range(max_iter + 1):
-        g, grad_f, J = kn.residual_parts(x, p)
-        F = np.concatenate([grad_f + J.T @ lam, g[held] - fm.nlp.lbg[held]])
-        r = float(np.max(np.abs(F)))
-        if not math.isfinite(r):
-            return None
-        if r <= tol:
-            if np.any(g[opened] < fm.nlp.lbg[opened] - tol) or np.any(lam[closed] > 0.0):
-                return None  # the active set changed: IPOPT decides
-            return x, lam, it, r
-        if it == max_iter or (fresh and r > 0.5 * last):
-            return None
-        if kn.lu is None or kn.lu[0] != key or r > 0.1 * last:
-            try:
-                kn.factorise(x, p, lam, held)
-            except RuntimeError:
-                kn.lu = None
-                return None
-            fresh = True
-        else:
-            fresh = False
-        last = r
-        _, lu, perm = kn.lu
-        step = np.empty(nx + held.size)
-        step[perm] = lu.solve(-F[perm])
-        x = x + step[:nx]
-        lam[held] += step[nx:]
-    return None  # pragma: no cover - the loop returns
+    out = fm.nlp.newton_root(x, p, lam_g)
+    if out is None:
+        return None
+    x, lam, _, steps, residual = out
+    return x, lam, steps, residual
 
 
 STEP_IPOPT = {"ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0}
@@ -992,17 +810,11 @@ def sequential_warm_step(problem: Problem, fm, nodes_s, rep, x_start=None,
     # the chain rows' multipliers ([equality ; inequality], as `sequential_report` stores them)
     lam_chain = np.concatenate([rep.lam_g[fm.eq_rows], rep.lam_g[fm.ineq_rows]])
     lam_x_chain = getattr(rep, "chain_lam_x", None)
-    chain_rep = None
-    if newton:
-        out = chain_newton(fm, x0, p, lam_chain)
-        if out is not None:
-            z, lam, f, iterations, residual = out
-            chain_rep = SolveReport(x=z, lam_g=lam, lam_x=np.zeros(z.size), f=f, success=True,
-                                    status="Newton", iterations=iterations, seconds=0.0, max_violation=residual)
-    if chain_rep is None:
-        chain_rep = fm.chain_solve(x0, p, lam_chain0=lam_chain, lam_x0=lam_x_chain)
-        if not chain_rep.success:
-            return None
+    # warm: Newton on the chain's KKT conditions with the last active set first, IPOPT when
+    # that active set changes (`ForwardModel.chain_solve`); ``newton=False``: IPOPT only
+    chain_rep = fm.chain_solve(x0, p, lam_chain0=lam_chain, lam_x0=lam_x_chain, fast=newton)
+    if not chain_rep.success:
+        return None
     out_rep = fm.sequential_report(x0, p, tube_rep, chain_rep)
     if not out_rep.success or out_rep.max_violation > 1e-8:
         return None

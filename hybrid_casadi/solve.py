@@ -12,7 +12,7 @@ import casadi as ca
 import numpy as np
 
 from . import interrupts
-from .newton import MAX_SIZE, STATUS, KKTNewton
+from .newton import MAX_SIZE, STATUS, KKTNewton, SparseKKTNewton
 
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level", STATUS}
 
@@ -97,9 +97,10 @@ class CompiledNLP:
     The IPOPT solvers (and their derivative functions) are built on first use (`solver`,
     `warm_solver`): a model whose answer comes another way (the sequential model's tube and
     chain solves, `hybrid_casadi.statics`) never pays for them. `g_function` is always there.
-    With ``fast`` (small NLPs without variable bounds) a capped warm solve first tries
-    Newton's method on the KKT conditions with the start's active set (`hybrid_casadi.newton`),
-    and calls IPOPT only when that root is not accepted.
+    With ``fast`` (NLPs with an exact Hessian, solved without variable bounds) a capped warm
+    solve first tries Newton's method on the KKT conditions with the start's active set
+    (`hybrid_casadi.newton`: dense up to `newton.MAX_SIZE` unknowns, else sparse), and calls
+    IPOPT only when that root is not accepted.
     """
 
     def __init__(self, x, p, f, g, lbg, ubg, options: dict, warm_max_iter: int | None = WARM_MAX_ITER,
@@ -112,8 +113,8 @@ class CompiledNLP:
         self._warm_max_iter = warm_max_iter
         self._built: dict = {}  # (kind, print level) -> IPOPT solver; kind cold / warm / warm_full
         self.g_function = ca.Function("g", [x, p], [g])
-        self.fast = bool(fast) and self.nx + self.ng <= MAX_SIZE
-        self._newton: KKTNewton | None = None
+        self.fast = bool(fast)
+        self._newton: KKTNewton | SparseKKTNewton | None = None
         self.build_seconds = time.perf_counter() - t0
 
     def _kind_options(self, kind: str) -> dict:
@@ -162,10 +163,12 @@ class CompiledNLP:
         """The warm-start IPOPT solver (built on first use; stops after `WARM_MAX_ITER`)."""
         return self._get("warm")
 
-    def solve(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None, capped: bool = True) -> SolveReport:
+    def solve(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None, capped: bool = True,
+              fast: bool = True) -> SolveReport:
         """Solve from ``x0``; with multipliers ``lam_g0`` (and ``lam_x0``) a warm start, which
         stops after `WARM_MAX_ITER` iterations unless ``capped=False`` (a start that is part of
-        a cold solve sequence, e.g. after a pre-solve, keeps the full limit)."""
+        a cold solve sequence, e.g. after a pre-solve, keeps the full limit), and tries the
+        Newton fast path first when the NLP has one (``fast=False``: IPOPT only)."""
         args = {"x0": x0, "p": p, "lbg": self.lbg, "ubg": self.ubg}
         if lbx is not None:
             args["lbx"], args["ubx"] = lbx, ubx
@@ -174,7 +177,7 @@ class CompiledNLP:
             args["lam_g0"] = lam_g0
             args["lam_x0"] = lam_x0 if lam_x0 is not None else np.zeros(self.nx)
             kind = "warm" if capped else "warm_full"
-        if kind == "warm" and self.fast and lbx is None:
+        if kind == "warm" and self.fast and fast and lbx is None:
             rep = self._newton_solve(x0, p, lam_g0)
             if rep is not None:
                 return rep
@@ -208,15 +211,26 @@ class CompiledNLP:
             max_violation=float(viol.max()) if viol.size else 0.0,
         )
 
-    def _newton_solve(self, x0, p, lam_g0) -> SolveReport | None:
-        """The fast path of a warm solve (`hybrid_casadi.newton`); None when not accepted."""
-        t0 = time.perf_counter()
+    def newton_root(self, x0, p, lam_g0):
+        """Newton's method on the KKT conditions from (x0, lam_g0) with its active set
+        (`hybrid_casadi.newton`; built on first use): (x, lam_g, f, steps, residual) of an
+        accepted root, or None."""
+        return self._newton_engine().solve(x0, lam_g0, p)
+
+    def _newton_engine(self) -> KKTNewton | SparseKKTNewton:
         if self._newton is None:
-            d = self._nlp
-            self._newton = KKTNewton(d["x"], d["p"], d["f"], d["g"], self.lbg, self.ubg)
-            self.build_seconds += time.perf_counter() - t0
             t0 = time.perf_counter()
-        out = self._newton.solve(x0, lam_g0, p)
+            d = self._nlp
+            self._newton = (KKTNewton(d["x"], d["p"], d["f"], d["g"], self.lbg, self.ubg)
+                            if self.nx + self.ng <= MAX_SIZE else SparseKKTNewton(self))
+            self.build_seconds += time.perf_counter() - t0
+        return self._newton
+
+    def _newton_solve(self, x0, p, lam_g0) -> SolveReport | None:
+        """The fast path of a warm solve (`newton_root`) as a report; None when not accepted."""
+        self._newton_engine()  # built first: the build is not the solve's time
+        t0 = time.perf_counter()
+        out = self.newton_root(x0, p, lam_g0)
         if out is None:
             return None
         x, lam, f, steps, residual = out

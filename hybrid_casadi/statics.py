@@ -77,7 +77,9 @@ class ForwardModel:
         if st.model == "sequential":
             kkt_rows = slice(self.n_tube_rows, n_eq - eq.numel())
             options["hess_lag_factory"] = lambda: _sequential_hessian(x, p, f, g, kkt_rows)
-        self.nlp = CompiledNLP(x, p, f, g, lbg, ubg, options)
+        # warm re-solves: Newton on the KKT conditions first where the Hessian is exact (the
+        # sequential one NLP's leaves out third derivatives, `_sequential_hessian`)
+        self.nlp = CompiledNLP(x, p, f, g, lbg, ubg, options, fast=st.model != "sequential")
         n = st.tube.intervals
         tube = mech.tube
         outs = {
@@ -112,10 +114,27 @@ class ForwardModel:
             values.update(chain_parameters(problem))
         return self.par.pack(values)
 
-    def chain_solve(self, x0, p, lam_chain0=None, lam_x0=None) -> SolveReport:
+    def chain_solve(self, x0, p, lam_chain0=None, lam_x0=None, fast: bool = True) -> SolveReport:
         """Minimise the chain energy on the tube of `x0` held fixed: a small NLP over the chain
         variables only (its constraints: the chain rows of the one NLP). Warm from the chain
-        multipliers `lam_chain0` when given. Returns the small NLP's report."""
+        multipliers `lam_chain0` when given (Newton on its KKT conditions first,
+        `hybrid_casadi.newton`). Returns the small NLP's report."""
+        nlp = self.chain_nlp()
+        x0 = np.asarray(x0, float)
+        return nlp.solve(x0[self._z_idx], np.concatenate([p, x0[self._fixed_idx]]),
+                         lam_g0=lam_chain0, lam_x0=lam_x0, fast=fast)
+
+    def chain_newton_root(self, x0, p, lam_chain0):
+        """Newton's method alone on the chain NLP's KKT conditions, from the chain variables of
+        `x0` and the chain multipliers `lam_chain0` with their active set: (chain variables z,
+        multipliers, energy, steps, residual) of an accepted root, or None."""
+        nlp = self.chain_nlp()
+        x0 = np.asarray(x0, float)
+        return nlp.newton_root(x0[self._z_idx], np.concatenate([p, x0[self._fixed_idx]]), lam_chain0)
+
+    def chain_nlp(self) -> CompiledNLP:
+        """The chain's small NLP (the chain variables z; parameters [p; the other variables]),
+        built on first use."""
         if self._chain_nlp is None:
             mech = self.mech
             z_names = [n for n in ("dipoles", "ext_P", "xi") if n in self.var.blocks]
@@ -133,9 +152,7 @@ class ForwardModel:
                                           rows, lbg, ubg,
                                           ipopt_options(min(self.key[1], CHAIN_TOL), self.key[2], extra=_CHAIN_IPOPT),
                                           fast=True)  # warm: Newton on its KKT conditions first
-        x0 = np.asarray(x0, float)
-        return self._chain_nlp.solve(x0[self._z_idx], np.concatenate([p, x0[self._fixed_idx]]),
-                                     lam_g0=lam_chain0, lam_x0=lam_x0)
+        return self._chain_nlp
 
     def presolve_chain(self, x0, p, tube_lam_g):
         """Minimise the chain energy on the tube of `x0` held fixed (`chain_solve`). Returns the

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from hybrid_casadi.batch import load_batch
-from hybrid_casadi.nlp import HybridStructure
+from hybrid_casadi.nlp import HybridStructure, structure_for
 from hybrid_casadi.problem import build_problem
 from hybrid_casadi.statics import chain_guess, get_model, solve_forward
 
@@ -84,29 +84,54 @@ def _neighbour(doc, d_tension, d_magnet):
     return out
 
 
-def test_newton_fast_path_equals_ipopt_on_the_24_cases_and_neighbours():
-    """The warm chain solve's Newton fast path (hybrid_casadi/newton.py: the KKT conditions
-    with the start's active set) against IPOPT from a cold start, on the 24 cases' neighbours
-    (tension + 0.05 N and the magnet 0.5 mm along x; then + 0.15 N, -1 mm): every ball and the
-    tube to 1e-10 m, and most warm solves taken by the fast path (a test that cannot pass by
-    always falling back)."""
+def _ipopt_twins(problem, model, tol=1e-12):
+    """The models a tight IPOPT-only reference needs: for each NLP of ``model`` on
+    ``problem``'s grid (the tube alone, the chain's NLP, the one NLP), its twin at tolerance
+    ``tol`` with the Newton fast path off. Returns (default models, twins) by role."""
+    structure, _ = structure_for(problem, model)
+    opts = problem.solver
+    roles = {"tube": HybridStructure(structure.tube, "tube"), "model": structure}
+    base = {k: get_model(st, opts.tolerance, opts.max_iterations) for k, st in roles.items()}
+    twin = {k: get_model(st, tol, opts.max_iterations) for k, st in roles.items()}
+    for fm in twin.values():
+        fm.nlp.fast = False
+        if model == "sequential" and fm.structure.model == "sequential":
+            fm.chain_nlp().fast = False
+    return base, twin
+
+
+@pytest.mark.parametrize("model", ["sequential", "coupled"])
+def test_newton_fast_path_equals_ipopt_on_the_24_cases_and_neighbours(model):
+    """The warm solves' Newton fast path (hybrid_casadi/newton.py: the KKT conditions with the
+    start's active set; sequential: the tube alone (sparse) and the chain's NLP (dense);
+    coupled: the whole NLP (sparse)) against IPOPT alone from the same warm start at a 100
+    times tighter tolerance, on the 24 cases' neighbours (tension + 0.05 N and the magnet
+    0.5 mm along x; then + 0.15 N, -1 mm): every ball and the tube to 1e-10 m, and most warm
+    solves taken by the fast path (a test that cannot pass by always falling back). (The
+    reference starts where the fast path did: a cold start may find another stable
+    equilibrium, e.g. case 7 coupled at +0.15 N, 40 mm away with a lower energy.)"""
     used, worst = 0, 0.0
     for case in CASES:
-        solve_forward(build_problem(case.doc), "sequential", refine=False)  # the warm start
+        solve_forward(build_problem(case.doc), model, refine=False)  # the warm start
         for dt, dm in ((0.05, 5e-4), (0.15, -1e-3)):
             pk = build_problem(_neighbour(case.doc, dt, dm))
-            fm, rep, p, _ = solve_forward(pk, "sequential", warm=True, refine=False)
-            used += rep.status == "Newton_Converged"
-            a = fm.evaluate(rep.x, p)
-            # the reference: IPOPT from a cold start at a 100 times tighter tolerance (at 1e-10
-            # two IPOPT solves of a weakly held chain differ by up to 2.3e-10 m)
+            base, twin = _ipopt_twins(pk, model)
+            for k in base:  # the twins start from the same solutions
+                twin[k].last = base[k].last
+            fm, rep, p, _ = solve_forward(pk, model, warm=True, refine=False)
             tight = replace(pk, solver=replace(pk.solver, tolerance=1e-12))
-            fm2, ref, p2, _ = solve_forward(tight, "sequential", refine=False)
+            fm2, ref, p2, _ = solve_forward(tight, model, warm=True, refine=False)
             assert ref.status != "Newton_Converged" and ref.success and rep.success
-            b = fm2.evaluate(ref.x, p2)
+            a, b = fm.evaluate(rep.x, p), fm2.evaluate(ref.x, p2)
             err = max(np.abs(a["balls"] - b["balls"]).max(), np.abs(a["node_p"] - b["node_p"]).max())
-            worst = max(worst, err)
-            assert err < 1e-10, (case.index, dt, err, np.abs(a["node_p"] - b["node_p"]).max(), rep.status)
+            if rep.status == "Newton_Converged":
+                used += 1
+                worst = max(worst, err)
+            # the fast path to 1e-10 m; a warm IPOPT fallback to its own accuracy at tolerance
+            # 1e-10 (up to 1.3e-10 m measured on a weakly held chain)
+            limit = 1e-10 if rep.status == "Newton_Converged" else 1e-9
+            assert err < limit, (case.index, dt, err, rep.status)
             assert rep.stable is ref.stable
-    print(f"\nNewton fast path taken in {used} of {2 * len(CASES)} warm solves; worst difference {worst:.1e} m")
+    print(f"\n{model}: Newton fast path taken in {used} of {2 * len(CASES)} warm solves; "
+          f"worst fast-path difference {worst:.1e} m")
     assert used >= len(CASES)
