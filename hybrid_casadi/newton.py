@@ -18,7 +18,7 @@ one factorisation of dF/d(x, lambda). Two implementations:
   the solver's own Hessian and constraint Jacobian, the KKT matrix of the held rows in a
   reverse Cuthill-McKee order (banded along the tube, the chain's block at its end, built
   once per active set) factorised by SuperLU without further ordering, the factorisation
-  reused for chord steps while each step cuts the residual a hundredfold (a general sparse LU with
+  reused within a solve for chord steps while each step cuts the residual a hundredfold (a general sparse LU with
   its own ordering was no faster than IPOPT's warm start, docs/performance.md).
 
 A Newton root is accepted only if it is a KKT point of the NLP with the same active set:
@@ -47,7 +47,7 @@ FEASIBILITY_TOL = 1e-12
 ACTIVE_LAMBDA = 1e-10
 """An inequality of the warm start with |lambda| above this is held active."""
 CHORD_RATIO = 0.01
-"""`SparseKKTNewton` keeps its last factorisation (a chord step) while each step cuts the
+"""`SparseKKTNewton` keeps a solve's factorisation (a chord step) while each step cuts the
 residual at least this much; a fresh factorisation converges quadratically (at 0.1, chord
 steps were seen creeping at about 0.07 a step)."""
 STATUS = "Newton_Converged"
@@ -142,7 +142,7 @@ class SparseKKTNewton:
     """The sparse Newton fast path of one `CompiledNLP` whose inequalities are all of the form
     g >= lbg (the forward statics' contacts): the solver's own derivative functions evaluated
     in place, the held rows' KKT matrix [[H, J_A^T], [J_A, 0]] in a reverse Cuthill-McKee
-    order built once per active set, the last factorisation kept for chord steps."""
+    order built once per active set, a solve's factorisation reused for its chord steps."""
 
     def __init__(self, nlp):
         import scipy.sparse as sp
@@ -180,7 +180,7 @@ class SparseKKTNewton:
         self.h_rc = (h_row, np.repeat(np.arange(nx), np.diff(h_col)))
         self.j_rc = (self.j_row, np.repeat(np.arange(nx), np.diff(self.j_col)))
         self.layouts: dict = {}
-        self.lu = None  # (active-set key, SuperLU, permutation)
+        self.lu = None  # (active-set key, SuperLU, permutation) of the current solve
 
     def _residual_parts(self, x, p):
         """g, grad f, f and the constraint Jacobian J (CSC) at (x, p)."""
@@ -240,6 +240,9 @@ class SparseKKTNewton:
             return self._solve(np.array(x0, float), np.array(lam0, float), np.asarray(p, float), tol, max_steps)
 
     def _solve(self, x, lam, p, tol, max_steps):
+        # no factorisation carried over from an earlier call: the root depends on (x0, lam0, p)
+        # alone, to the last bit (a batch's files must not depend on the order of its cases)
+        self.lu = None
         closed = self.ineq[lam[self.ineq] < -ACTIVE_LAMBDA]
         opened = np.setdiff1d(self.ineq, closed)
         lam[opened] = 0.0

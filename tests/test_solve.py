@@ -18,8 +18,8 @@ def test_failed_warm_start_costs_at_most_the_cap_then_falls_back(monkeypatch):
     calls = []
     original = solve.CompiledNLP.solve
 
-    def recording(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None, capped=True):
-        rep = original(self, x0, p, lbx, ubx, lam_g0, lam_x0, capped)
+    def recording(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None, capped=True, fast=True):
+        rep = original(self, x0, p, lbx, ubx, lam_g0, lam_x0, capped, fast)
         calls.append((lam_g0 is not None and capped, rep.iterations, rep.success))
         return rep
 
