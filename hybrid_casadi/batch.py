@@ -412,14 +412,19 @@ def header_columns(path, header: list[str], need, hint: str) -> dict[str, int]:
     return {c: header.index(c) for c in need}
 
 
+def csv_reader(path: Path):
+    """A `csv.reader` over a UTF-8 file (a BOM allowed); `ProblemError` when it cannot be read."""
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ProblemError(f"{path}: cannot read file ({exc.__class__.__name__}: {exc})") from None
+    return csv.reader(io.StringIO(text))
+
+
 def load_measured(path, n_cases: int) -> dict:
     """Read and validate a measured CSV (metres). Returns case -> {column: float}."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ProblemError(f"{path}: cannot read file ({exc.__class__.__name__}: {exc})") from None
-    reader = csv.reader(io.StringIO(text))
+    reader = csv_reader(path)
     try:
         header = next(reader)
     except StopIteration:

@@ -147,16 +147,11 @@ def load_calibration_measured(path, n_cases: int) -> tuple[dict, list]:
     [(case, s, [x, y, z], line)]). Raises `ProblemError` (one line naming the line) on a
     malformed row."""
     import csv
-    import io
 
-    from .batch import MEASURED_COLUMNS, MEASURED_LIMIT, header_columns, load_measured
+    from .batch import MEASURED_COLUMNS, MEASURED_LIMIT, csv_reader, header_columns, load_measured
 
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ProblemError(f"{path}: cannot read file ({exc.__class__.__name__}: {exc})") from None
-    reader = csv.reader(io.StringIO(text))
+    reader = csv_reader(path)
     try:
         header = [h.strip() for h in next(reader)]
     except (StopIteration, csv.Error):
