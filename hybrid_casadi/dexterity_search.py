@@ -97,12 +97,14 @@ def solve_direction(problem: Problem, goal, v, model: str, free: frozenset[str],
     """One direction: warm starts from `neighbours` (solved entries with their reports),
     then the `hints` (input dicts), then up to `max_cold` ranked cold candidates (each with
     both magnet starts). Returns the best attempt and the list of continuation outcomes."""
-    best, steps = None, []
+    best, steps, tried = None, [], []
 
     def consider(out):
         nonlocal best
+        tried.append(attempt_summary(problem, out))
         if _better(out, best):
             best = out
+        best["_attempts"] = tried
         return out["status"] == "solved"
 
     for nb in neighbours:
@@ -170,13 +172,14 @@ def _entry(plane: str, angle: float, v, out: dict, seconds: float) -> dict:
          "balls": fwd.get("balls"), "dipoles": fwd.get("dipoles"),
          "tube_tip": fwd.get("tube_tip"), "centerline": fwd.get("centerline"),
          "warnings": out.get("warnings", []), "start": out.get("start"),
-         "seconds": float(seconds), "family_end": None}
+         "seconds": float(seconds), "family_end": None,
+         "solver_status": (out.get("solver") or {}).get("status"), "second_look": None}
     return e
 
 
 def solve_circle(problem: Problem, target, plane: str, directions: int, model: str = "sequential",
                  free=None, *, max_cold: int = 2, both_ways: bool = True,
-                 mirrors: bool = True) -> list[dict]:
+                 mirrors: bool = True, second_look_on: bool = False) -> list[dict]:
     """Solve K approach directions around one plane's circle at ``target`` (one task).
 
     Parameters
@@ -198,6 +201,8 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         Ranked cold (extension, insertion) candidates per direction where no neighbour helps.
     both_ways, mirrors : bool
         The backward sweep and the mirror-image starts (see the module docstring).
+    second_look_on : bool
+        Then `second_look` at the directions still unmet (more starts, each miss classified).
 
     Returns
     -------
@@ -220,10 +225,13 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
     best: list[dict | None] = [None] * K
     steps: dict[int, list] = {k: [] for k in range(K)}
     seconds = [0.0] * K
+    tried: list[list] = [[] for _ in range(K)]
 
     def record(k, out, st, dt):
         seconds[k] += dt
         steps[k].extend(st)
+        if out is not None:
+            tried[k].extend(out.pop("_attempts", []))
         if out is not None and _better(out, best[k]):
             out["angle"] = angles[k]
             best[k] = out
@@ -288,9 +296,235 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
     for k in range(K):
         out = best[k]
         e = _entry(plane, angles[k], vs[k], out, seconds[k])
+        e["attempts"] = tried[k]
         entries.append(e)
+    if second_look_on:
+        with ipopt_print_level(problem.solver.print_level):
+            second_look(problem, goal, entries, model, free, max_cold=max(1, max_cold))
     _family_ends(problem, entries, steps, angles)
     return entries
+
+
+# ---------------------------------------------------------------------- the second look
+SECOND_LOOK_COLD = 2
+"""Ranked cold candidates the second look tries beyond the search's ``max_cold``."""
+SECOND_LOOK_ATTEMPTS = 8
+"""At most this many second-look starts per unmet direction (mirrors, neighbours, cold)."""
+REACH_RESIDUAL = 1e-3
+"""m: the closed form's tube tip misses its place one chain length behind the goal by more
+than this for every allowed (extension, insertion): the direction is outside its reach."""
+
+
+def bounds_at(problem: Problem, out: dict, tol: float = 1e-4) -> list[str]:
+    """The input bounds an attempt sits on (within ``tol``, m or N): a tendon at
+    ik.max_tension (or at zero when the rotation is not free: with phi free a tendon at
+    zero is only a straight tube), the insertion at ik.insertion_min/max, the placed
+    magnet's distance to the goal at ik.magnet_min/max_distance, or its clearance within
+    0.5 mm of ik.magnet_clearance."""
+    ik = problem.ik
+    free = set(out.get("free") or ())
+    at = []
+    for i, t in enumerate(out.get("tendon_tensions") or []):
+        if t > ik.max_tension - tol:
+            at.append(f"tendon {i} at ik.max_tension {ik.max_tension:g} N")
+        elif t < tol and "rotation" not in free and "tension" in free:
+            at.append(f"tendon {i} at zero")
+    ins = out.get("insertion")
+    if "insertion" in free and ins is not None:
+        if ins < ik.insertion_min + tol:
+            at.append(f"insertion at ik.insertion_min {ik.insertion_min:g} m")
+        elif ins > ik.insertion_max - tol:
+            at.append(f"insertion at ik.insertion_max {ik.insertion_max:g} m")
+    if "magnet-position" in free and out.get("goal") is not None and (out.get("magnet") or {}).get("position"):
+        dist = float(np.linalg.norm(np.asarray(out["magnet"]["position"], float) - np.asarray(out["goal"], float)))
+        if dist < ik.magnet_min_distance + tol:
+            at.append(f"magnet at ik.magnet_min_distance {ik.magnet_min_distance:g} m from the goal")
+        elif dist > ik.magnet_max_distance - tol:
+            at.append(f"magnet at ik.magnet_max_distance {ik.magnet_max_distance:g} m from the goal")
+        cl = out.get("magnet_clearance")
+        if cl is not None and cl < ik.magnet_clearance + 5e-4:
+            at.append(f"magnet clearance {1e3 * cl:.2f} mm, at ik.magnet_clearance {1e3 * ik.magnet_clearance:g} mm")
+    return at
+
+
+def attempt_summary(problem: Problem, out: dict, start: str | None = None) -> dict:
+    """One attempt as the second look records it (SI units): the start, status, IPOPT status
+    and iterations, the errors of the forward re-solve (m, rad), stability, the bounds active."""
+    fwd = out.get("forward") or {}
+    solver = out.get("solver") or {}
+    return {"start": start if start is not None else out.get("start"), "status": out["status"],
+            "ipopt": solver.get("status"),
+            "iterations": solver.get("iterations"), "position_error": out["position_error"],
+            "direction_error": out["direction_error"], "stable": out.get("stable"),
+            "forward": fwd.get("status"), "extended_balls": out.get("extended_balls"),
+            "insertion": out.get("insertion"), "magnet_clearance": out.get("magnet_clearance"),
+            "bounds": bounds_at(problem, out)}
+
+
+def classify_miss(problem: Problem, goal, v, free, attempts: list[dict], reason: str | None) -> dict:
+    """Why a direction is not met, from every attempt made at it (`attempt_summary` dicts)
+    and the search's own reason, in this order of precedence:
+
+    * ``outside reach``: `ik.outside_reach`, or the closed form (`ik.rank_extensions`) misses
+      the tube tip's place one chain length behind the goal by more than `REACH_RESIDUAL`
+      for every allowed extension and insertion;
+    * ``saddle only``: an attempt met the goal within 0.1 mm / 0.5 deg on a converged forward
+      re-solve, but the equilibrium is unstable, and no stable attempt met it;
+    * ``bound active``: the closest stable converged attempt sits on an input bound (which:
+      tendon tension, insertion, magnet distance or clearance);
+    * ``iteration limit``: every attempt stopped on IPOPT's iteration limit (or another
+      non-convergence): a limit of the search, not a shown limit of the robot;
+    * ``local minimum``: a converged stable pose away from the goal, no bound active.
+    """
+    outside = ikmod.outside_reach(problem, goal, free)
+    ranked = ikmod.rank_extensions(problem, goal, v, free)
+    closest_cf = min(c["residual"] for c in ranked)
+    saddles = [a for a in attempts if a["forward"] == "solved" and a["stable"] is False
+               and a["position_error"] < ikmod.POSITION_TOL and a["direction_error"] < ikmod.DIRECTION_TOL]
+    stable = [a for a in attempts if a["forward"] == "solved" and a["stable"] is True
+              and a["ipopt"] not in ("Maximum_Iterations_Exceeded",)]
+    not_conv = [a for a in attempts if a["ipopt"] in ("Maximum_Iterations_Exceeded", "Restoration_Failed",
+                                                      "Infeasible_Problem_Detected", "Error_In_Step_Computation")
+                or a["forward"] != "solved"]
+    best_stable = min(stable, key=lambda a: 1e3 * a["position_error"] + math.degrees(a["direction_error"]),
+                      default=None)
+    facts = {"attempts": len(attempts), "saddles_meeting_goal": len(saddles),
+             "iteration_limit": sum(a["ipopt"] == "Maximum_Iterations_Exceeded" for a in attempts),
+             "not_converged": len(not_conv), "closed_form_residual": closest_cf,
+             "closest_stable": None if best_stable is None else
+             {k: best_stable[k] for k in ("start", "position_error", "direction_error", "bounds",
+                                          "extended_balls", "insertion", "magnet_clearance")}}
+    if outside is not None:
+        cat, why = "outside reach", outside
+    elif closest_cf > REACH_RESIDUAL:
+        cat, why = "outside reach", (f"the closed form puts the tube tip at best {1e3 * closest_cf:.1f} mm from "
+                                     "its place one chain length behind the goal (every allowed extension and "
+                                     "insertion)")
+    elif saddles:
+        cat, why = "saddle only", (f"{len(saddles)} attempt(s) meet the goal at an unstable equilibrium; "
+                                   "no stable one does")
+    elif best_stable is not None and best_stable["bounds"]:
+        cat, why = "bound active", "; ".join(best_stable["bounds"])
+    elif attempts and len(not_conv) == len(attempts):
+        cat, why = "iteration limit", (f"every attempt ({len(attempts)}) stopped without converging "
+                                       f"({facts['iteration_limit']} on the iteration limit)")
+    elif best_stable is not None:
+        cat, why = "local minimum", (f"converged stable poses only away from the goal (closest "
+                                     f"{1e3 * best_stable['position_error']:.1f} mm, "
+                                     f"{math.degrees(best_stable['direction_error']):.1f} deg)")
+    else:
+        cat, why = "not converged", reason or "no attempt converged"
+    return {"category": cat, "why": why} | facts
+
+
+def second_look(problem: Problem, target, entries: list[dict], model: str, free, *,
+                max_cold: int = 2, extra_cold: int = SECOND_LOOK_COLD,
+                max_attempts: int = SECOND_LOOK_ATTEMPTS) -> list[dict]:
+    """A checked second look at the unmet directions of one plane's circle (in place).
+
+    For each unmet entry, new starts, stopping at the first that meets the goal:
+
+    1. the mirror images (y -> -y, `mirror_inputs`) of the solved directions nearest to its
+       mirror direction (front: -a and its two neighbours; side: the two nearest solved
+       directions on each side), the ones the search already tried left out;
+    2. the inputs of the nearest solved direction on each side, unmirrored (a cold solve
+       that holds the magnet at that pose, then releases it: another route than the
+       continuation, which the search tried from the immediate neighbours);
+    3. the ranked cold (extension, insertion) candidates ``max_cold`` .. ``max_cold +
+       extra_cold - 1`` that the search did not try, each with both magnet starts.
+
+    At most ``max_attempts`` starts per direction, in that order. Every attempt is recorded
+    (`attempt_summary`) and the miss classified (`classify_miss`) over these and the
+    search's own attempts (the entry's ``attempts``).
+    A direction met here is replaced by the new solution (``start`` says which); every
+    entry examined gets ``second_look``: ``{"met": bool, "category", "why", "attempts",
+    ...}`` (m, rad). Returns the reports of the examined entries.
+    """
+    free = ikmod.parse_free(free)
+    goal = np.asarray(target, float)
+    K = len(entries)
+    plane = entries[0]["plane"] if entries else "front"
+    solved = [e["status"] == "solved" for e in entries]
+    symmetric = goal[1] == 0.0 and len(problem.tube.tendons) == 1
+    reports = []
+
+    def nearest(k, side, count=1, skip=0):
+        out, j = [], k
+        for _ in range(K - 1):
+            j = (j + side) % K
+            if solved[j]:
+                if skip:
+                    skip -= 1
+                else:
+                    out.append(j)
+                if len(out) == count:
+                    break
+        return out
+
+    for k, e in enumerate(entries):
+        if solved[k]:
+            continue
+        t0 = time.perf_counter()
+        v = np.asarray(e["direction"], float)
+        starts: list[tuple[str, dict]] = []
+        if symmetric:
+            if plane == "front":
+                m = (-k) % K
+                src = [j for j in ((m - 1) % K, (m + 1) % K) if solved[j]]  # the search tried m itself
+                src += [j for j in nearest(m, -1, 1) + nearest(m, 1, 1) if j not in src and j != m]
+            else:  # the search tried the immediate neighbours' mirrors
+                src = [j for j in nearest(k, -1, 2) + nearest(k, 1, 2) if (j - k) % K not in (1, K - 1)]
+            for j in dict.fromkeys(src):
+                starts.append((f"second look: mirror of {math.degrees(entries[j]['angle']):.1f} deg",
+                               mirror_inputs(problem, entries[j])))
+        for j in dict.fromkeys(nearest(k, -1) + nearest(k, 1)):
+            nb = entries[j]
+            starts.append((f"second look: inputs of {math.degrees(nb['angle']):.1f} deg",
+                           {"tensions": list(nb["tendon_tensions"]), "phi": nb["base_rotation"],
+                            "insertion": nb["insertion"], "extended_balls": nb["extended_balls"],
+                            "magnet_position": list(nb["magnet"]["position"]),
+                            "magnet_direction": list(nb["magnet"]["direction"])}))
+        ranked = ikmod.rank_extensions(problem, goal, v, free)
+        for cand in ranked[max_cold:max_cold + extra_cold]:
+            for j, mag in enumerate(ikmod.magnet_starts(problem, goal, v, cand["tube_tip"])):
+                if "magnet-position" not in free and j > 0:
+                    break
+                starts.append((f"second look: cold rank {ranked.index(cand) + 1}: {cand['extended_balls']} balls, "
+                               f"insertion {1e3 * cand['insertion']:.1f} mm, magnet "
+                               f"{'ahead' if j == 0 else 'beside'}", dict(cand) | mag))
+        attempts, found = [], None
+        for label, hint in starts[:max_attempts]:
+            try:
+                out = _cold(problem, goal, v, model, free, hint)
+            except ProblemError as exc:  # a start the structure cannot take (bounds): recorded
+                attempts.append({"start": label, "status": "failed", "ipopt": str(exc), "iterations": None,
+                                 "position_error": math.inf, "direction_error": math.inf, "stable": None,
+                                 "forward": None, "extended_balls": hint.get("extended_balls"),
+                                 "insertion": hint.get("insertion"), "magnet_clearance": None, "bounds": []})
+                continue
+            out["start"] = label
+            attempts.append(attempt_summary(problem, out, label))
+            LOG.info("%s %s %.1f deg: %s (%s)", model, plane, math.degrees(e["angle"]), out["status"], label)
+            if out["status"] == "solved":
+                found = out
+                break
+        seconds = time.perf_counter() - t0
+        before = {"status": e["status"], "reason": e["reason"], "position_error": e["position_error"],
+                  "direction_error": e["direction_error"], "start": e["start"]}
+        if found is not None:
+            new = _entry(plane, e["angle"], v, found, e["seconds"] + seconds)
+            new["attempts"] = list(e.get("attempts") or []) + attempts
+            entries[k].clear()
+            entries[k].update(new)
+            solved[k] = True
+            report = {"met": True, "category": "met on the second look", "why": found["start"]}
+        else:
+            report = {"met": False} | classify_miss(problem, goal, v, free, list(e.get("attempts") or []) + attempts,
+                                                    e["reason"])
+        report |= {"attempts": attempts, "before": before, "seconds": seconds}
+        entries[k]["second_look"] = report
+        reports.append(report)
+    return reports
 
 
 def _family_ends(problem: Problem, entries: list[dict], steps: dict, angles) -> None:
@@ -358,64 +592,12 @@ def dexterity_document(problem: Problem, target, plane: str = "both", directions
                       "magnet_clearance": "m", "seconds": "s"}}
 
 
-def plot_dexterity(doc: dict, path) -> None:
-    """Fig. 6 of the paper, simulated: per plane, every met configuration overlaid (tube,
-    balls, the magnet's centre and dipole), the requested directions (arrows into the target,
-    green when met, grey otherwise) and the reached ones (black ticks)."""
-    import matplotlib
+def plot_dexterity(doc: dict, path=None, **kw):
+    """The dexterity figure (Fig. 6 of the paper, simulated) in the views.py convention:
+    `hybrid_casadi.plots.dexterity.plot_dexterity` (returns the Figure)."""
+    from .plots.dexterity import plot_dexterity as plot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle
-
-    planes = doc["planes"]
-    fig, axes = plt.subplots(1, len(planes), figsize=(6.2 * len(planes), 6.0), squeeze=False)
-    g = np.asarray(doc["target"]) * 1e3
-    views = {"front": (0, 1, "x [mm] (up)", "y [mm]"), "side": (2, 0, "z [mm] (insertion axis)", "x [mm] (up)")}
-    cmap = plt.get_cmap("hsv")
-    for ax, pl in zip(axes[0], planes, strict=True):
-        i, j, xl, yl = views[pl]
-        es = [e for e in doc["directions"] if e["plane"] == pl]
-        met = [e for e in es if e["status"] == "solved"]
-        for e in met:
-            c = cmap(e["angle"] / (2 * math.pi))
-            ls = "-" if e["family"] != "chain_down" else "--"
-            if e.get("centerline"):
-                cl = np.asarray(e["centerline"])[:, 1:] * 1e3
-                ax.plot(cl[:, i], cl[:, j], ls, color=c, lw=1.2, alpha=0.8)
-            if e.get("balls"):
-                n_out = e["extended_balls"]
-                for b in (np.asarray(e["balls"]) * 1e3)[-n_out:]:
-                    ax.add_patch(Circle((b[i], b[j]), 1.5875, fc=c, ec="k", lw=0.3, alpha=0.7))
-            mp = np.asarray(e["magnet"]["position"]) * 1e3
-            md = np.asarray(e["magnet"]["direction"])
-            ax.plot(mp[i], mp[j], "s", color=c, ms=4, alpha=0.8)
-            ax.annotate("", xy=(mp[i] + 8 * md[i], mp[j] + 8 * md[j]), xytext=(mp[i], mp[j]),
-                        arrowprops={"arrowstyle": "-|>", "color": c, "lw": 0.8})
-        for e in es:
-            v = np.asarray(e["direction"])[[i, j]]
-            tail = g[[i, j]] - 16 * v
-            ax.annotate("", xy=tail + 11 * v, xytext=tail,
-                        arrowprops={"arrowstyle": "-|>", "color": "green" if e["status"] == "solved" else "0.7",
-                                    "lw": 1.0, "mutation_scale": 7})
-            if e["status"] == "solved":
-                w = np.asarray(e["tip_direction"])[[i, j]]
-                ax.plot([g[i] + 3 * w[0], g[i] + 7 * w[0]], [g[j] + 3 * w[1], g[j] + 7 * w[1]], "k-", lw=0.8)
-        ax.plot(g[i], g[j], "*", ms=14, mfc="gold", mec="k", zorder=10)
-        s = doc["summary"][pl]
-        fams = ", ".join(f"{k} {n}" for k, n in sorted(s["met_by_family"].items())) or "none"
-        ax.set_title(f"{pl} view: {s['met']}/{s['requested']} directions met ({fams})\n"
-                     f"{doc['model']}, field {doc['field']}; solid chain_up, dashed chain_down", fontsize=9)
-        ax.set_xlabel(xl)
-        ax.set_ylabel(yl)
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.grid(alpha=0.3)
-    fig.suptitle(f"Dexterity at the target {np.round(g, 1).tolist()} mm (gold star): arrows = requested "
-                 "approach directions\n(green: met within 0.1 mm / 0.5 deg, stable; black ticks: reached); "
-                 "squares = magnet centres with their dipoles; colour = requested angle", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    return plot(doc, path, **kw)
 
 
 class DexterityResult(Result):

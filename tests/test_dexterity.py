@@ -295,3 +295,157 @@ def test_cli_dexterity_writes_json_and_plot(tmp_path):
     if e["status"] == "solved":
         assert e["magnet_clearance"] >= 0.005 - 1e-6
         assert e["position_error"] < POS_TOL and e["direction_error"] < DIR_TOL and e["stable"]
+
+
+# ---------------------------------------------------------------------- the figure
+def _fake_doc(problem):
+    """A dexterity.json-like document (no solve): per plane one met direction (angle 0 and
+    90 deg) and one unmet, with a straight robot along +z and a magnet at a known pose."""
+    from hybrid_casadi.document import to_document
+
+    cl = [[s, 0.0, 0.0, z] for s, z in zip(np.linspace(0, 0.1, 5), np.linspace(0, 0.1, 5), strict=True)]
+    entries = []
+    for plane in ("front", "side"):
+        for deg, status in ((0.0, "solved"), (90.0, "unreachable")):
+            a = math.radians(deg)
+            v = ds.direction_of(plane, a)
+            entries.append({"plane": plane, "angle": a, "direction": v.tolist(), "status": status,
+                            "family": "chain_up", "centerline": cl, "extended_balls": 2,
+                            "balls": [[0.0, 0.0, 0.102], [0.0, 0.0, 0.105]], "tip_direction": v.tolist(),
+                            "magnet": {"position": [0.05, 0.02, 0.15], "direction": [1.0, 0.0, 0.0]}})
+    summary = {pl: ds.circle_summary([e for e in entries if e["plane"] == pl]) for pl in ("front", "side")}
+    return {"target": [0.025, 0.0, 0.110], "model": "sequential", "field": "exact", "free": ["tension"],
+            "planes": ["front", "side"], "problem": to_document(problem), "directions": entries,
+            "summary": summary}
+
+
+def _arrows(ax):
+    """(tail, head) page points of the annotation arrows of an axes."""
+    out = []
+    for t in ax.texts:
+        if getattr(t, "arrow_patch", None) is not None:
+            out.append((np.asarray(t.xyann, float), np.asarray(t.xy, float)))
+    return out
+
+
+def test_dexterity_figure_follows_the_view_convention(problem, tmp_path):
+    """plots/views.py: front = looking along +z, y right, x up; side = z right, x up. The
+    requested-direction arrows point into the target: front 0 deg (+x) straight up, front
+    90 deg (+y) to the right; side 0 deg (+z) to the right, side 90 deg (+x) up; the magnet's
+    square is at its (y, x) / (z, x) page position."""
+    from matplotlib.figure import Figure
+
+    from hybrid_casadi.plots.dexterity import plot_dexterity
+
+    doc = _fake_doc(problem)
+    fig = Figure()
+    axes = [fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)]
+    assert plot_dexterity(doc, axes=axes) is fig
+    front, side = axes
+    assert front.get_xlabel().startswith("y [mm]") and front.get_ylabel().startswith("x [mm]")
+    assert side.get_xlabel().startswith("z [mm]") and side.get_ylabel().startswith("x [mm]")
+    g_front, g_side = np.array([0.0, 25.0]), np.array([110.0, 25.0])
+    expect = {"front": [(g_front, [0, 1]), (g_front, [1, 0])], "side": [(g_side, [1, 0]), (g_side, [0, 1])]}
+    for ax, plane in ((front, "front"), (side, "side")):
+        arrows = [(t, h) for t, h in _arrows(ax) if np.linalg.norm(h - t) > 11.0]  # the 12 mm request arrows
+        assert len(arrows) == 2
+        for (tail, head), (g, d) in zip(arrows, expect[plane], strict=True):
+            d = np.asarray(d, float)
+            assert np.allclose((head - tail) / np.linalg.norm(head - tail), d, atol=1e-9)
+            assert np.allclose(tail + 17.0 * d, g, atol=1e-9)  # on the line into the target
+    squares = [ln for ln in front.lines if ln.get_marker() == "s"]
+    assert np.allclose(squares[0].get_xydata()[0], [20.0, 50.0])  # (y, x) mm
+    squares = [ln for ln in side.lines if ln.get_marker() == "s"]
+    assert np.allclose(squares[0].get_xydata()[0], [150.0, 50.0])  # (z, x) mm
+    path = tmp_path / "dex.png"
+    ds.plot_dexterity(doc, path)
+    assert path.stat().st_size > 10_000
+
+
+# ---------------------------------------------------------------------- the second look
+def _att(**kw):
+    a = {"start": "s", "status": "unreachable", "ipopt": "Solve_Succeeded", "iterations": 20,
+         "position_error": 0.01, "direction_error": 0.2, "stable": True, "forward": "solved",
+         "extended_balls": 4, "insertion": 0.01, "magnet_clearance": 0.02, "bounds": []}
+    return a | kw
+
+
+def test_classify_miss_categories():
+    """Each category from attempts built to have it; precedence as documented."""
+    p = load_problem(PROBLEMS / "dexterity.toml")
+    free = parse_free(ALL + ",magnet-position")
+    goal, v = np.array([0.025, 0.0, 0.110]), ds.direction_of("front", 0.0)
+    c = ds.classify_miss
+    saddle = _att(position_error=2e-5, direction_error=1e-3, stable=False)
+    assert c(p, goal, v, free, [_att(), saddle], None)["category"] == "saddle only"
+    bound = _att(bounds=["insertion at its bound (0.05 m)"])
+    r = c(p, goal, v, free, [bound, _att(position_error=0.02)], None)
+    assert r["category"] == "bound active" and "insertion" in r["why"]
+    assert r["closest_stable"]["position_error"] == 0.01
+    it = _att(ipopt="Maximum_Iterations_Exceeded", forward="failed", stable=None)
+    r = c(p, goal, v, free, [it, it], None)
+    assert r["category"] == "iteration limit" and r["iteration_limit"] == 2
+    assert c(p, goal, v, free, [_att(), it], None)["category"] == "local minimum"
+    # the closed form's reach: a goal beside the straight tube near its base needs a fold no
+    # tube bend reaches (every count's tube-tip place is off the reachable surface)
+    far = np.array([0.09, 0.0, 0.02])
+    r = c(p, far, ds.direction_of("side", 0.0), parse_free("tension,rotation,magnet-direction"), [saddle], None)
+    ranked = rank_extensions(p, far, ds.direction_of("side", 0.0), parse_free("tension,rotation,magnet-direction"))
+    assert min(x["residual"] for x in ranked) > ds.REACH_RESIDUAL
+    assert r["category"] == "outside reach"
+
+
+def test_second_look_starts_order_and_replacement(monkeypatch):
+    """The second look's starts (stubbed solver): for an unmet front-view direction, first the
+    mirror images of the solved directions next to its mirror direction, then the nearest
+    solved neighbours' own inputs, then the ranked cold candidates beyond the search's;
+    a solved start replaces the entry, an unsolved direction gets a category."""
+    p = load_problem(PROBLEMS / "dexterity.toml")
+    free = parse_free(ALL + ",magnet-position")
+    K = 8
+    goal = np.array([0.025, 0.0, 0.110])
+
+    def entry(k, status):
+        a = 2 * math.pi * k / K
+        return {"plane": "front", "angle": a, "direction": ds.direction_of("front", a).tolist(), "status": status,
+                "reason": None if status == "solved" else "x", "tendon_tensions": [float(k)],
+                "base_rotation": 0.1 * k, "insertion": 0.001 * k, "extended_balls": 4,
+                "magnet": {"position": [0.05, 0.01 * k, 0.15], "direction": [0.0, 1.0, 0.0]},
+                "position_error": 0.0, "direction_error": 0.0, "start": "cold", "seconds": 1.0,
+                "attempts": [_att(ipopt="Maximum_Iterations_Exceeded", forward="failed")]}
+
+    solved = {0, 1, 5, 6, 7}  # unmet 2, 3, 4; mirror of 3 is 5 (its neighbours 4 unmet, 6 solved)
+    entries = [entry(k, "solved" if k in solved else "unreachable") for k in range(K)]
+    calls = []
+
+    def fake_cold(problem, g, v, model, fr, hint):
+        calls.append(hint)
+        k = int(round(math.atan2(v[1], v[0]) / (2 * math.pi / K))) % K
+        ok = k == 2 and len([h for h in calls if h is not None]) >= 1 and hint.get("tensions") == [1.0]
+        out = {"status": "solved" if ok else "unreachable", "reason": None if ok else "stub",
+               "tendon_tensions": [9.0], "base_rotation": 0.0, "insertion": 0.01, "extended_balls": 4,
+               "magnet": {"position": [0.0, 0.0, 0.2], "direction": [0.0, 1.0, 0.0]},
+               "magnet_clearance": 0.02, "tip": g.tolist(), "tip_direction": list(v),
+               "position_error": 0.0 if ok else 0.02, "direction_error": 0.0, "stable": True, "family": "chain_up",
+               "forward": {"status": "solved"}, "solver": {"status": "Solve_Succeeded", "iterations": 9},
+               "free": sorted(fr), "goal": g.tolist(), "warnings": []}
+        return out
+
+    monkeypatch.setattr(ds, "_cold", fake_cold)
+    reports = ds.second_look(p, goal, entries, "sequential", free, max_cold=2, extra_cold=1)
+    assert len(reports) == 3
+    # direction 2: mirror sources next to its mirror 6: 5 and 7 (mirrored), then neighbour 1 (its own
+    # inputs, tension 1.0) -> solved by the stub
+    k2 = [h for h in calls[:3]]
+    mirrors = [ds.mirror_inputs(p, entries[j]) for j in (5, 7)]
+    assert k2[0]["phi"] == pytest.approx(mirrors[0]["phi"]) and k2[0]["magnet_position"][1] == -0.05
+    assert k2[1]["phi"] == pytest.approx(mirrors[1]["phi"])
+    assert k2[2]["tensions"] == [1.0]
+    assert entries[2]["status"] == "solved" and entries[2]["second_look"]["met"] is True
+    assert "inputs of 45.0 deg" in entries[2]["start"]
+    assert entries[2]["tendon_tensions"] == [9.0]
+    # directions 3 and 4: every start unsolved; classified (converged, stable, away: a local minimum)
+    for k in (3, 4):
+        sl = entries[k]["second_look"]
+        assert sl["met"] is False and sl["category"] == "local minimum"
+        assert sl["attempts"] and sl["attempts"][-1]["start"].startswith("second look: cold rank 3")
