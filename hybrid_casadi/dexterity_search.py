@@ -232,12 +232,60 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         steps[k].extend(st)
         if out is not None:
             tried[k].extend(out.pop("_attempts", []))
+        keep_path(k, [out] + [o for _, o in st])
         if out is not None and _better(out, best[k]):
             out["angle"] = angles[k]
             best[k] = out
         if out is not None:
             LOG.info("%s %s %.1f deg: %s (%s, %.1f s)", model, plane, math.degrees(angles[k]), out["status"],
                      out.get("start"), dt)
+
+    path: list[dict | None] = [None] * K  # the last converged IK point at each direction
+    cold_done = [False] * K
+
+    def keep_path(k, outs):
+        pts = [o for o in outs if o is not None and "_rep" in o and o["_rep"].success
+               and (o.get("forward") or {}).get("status") == "solved"]
+        if pts:
+            o = min(pts, key=ikmod._score)
+            path[k] = {"_rep": o["_rep"], "direction": o["direction"], "extended_balls": o["extended_balls"],
+                       "angle": angles[k]}
+
+    def through(j):
+        """A start for continuing from direction j: its solution, else its converged IK point."""
+        j %= K
+        nb = neighbour(j)
+        if nb:
+            return nb
+        return [path[j]] if path[j] is not None else []
+
+    mirrored: set = set()
+
+    def spread(k):
+        """Continue from a new solution at k both ways through the unmet directions."""
+        for side in (+1, -1):
+            j = k
+            while not solved((j + side) % K) and (j + side) % K != k and through(j):
+                j = (j + side) % K
+                t0 = time.perf_counter()
+                out, st = solve_direction(problem, goal, vs[j], model, free, neighbours=through((j - side) % K),
+                                          max_cold=0)
+                record(j, out, st, time.perf_counter() - t0)
+
+    def sweep(order, side) -> bool:
+        """Continuation over the unmet directions in ``order``, each from direction k + side."""
+        changed = False
+        for k in order:
+            if solved(k):
+                continue
+            src = through(k + side)
+            if not src:
+                continue
+            t0 = time.perf_counter()
+            out, st = solve_direction(problem, goal, vs[k], model, free, neighbours=src, max_cold=0)
+            record(k, out, st, time.perf_counter() - t0)
+            changed |= solved(k)
+        return changed
 
     def solved(k):
         return best[k] is not None and best[k]["status"] == "solved"
@@ -252,44 +300,50 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         outside = ikmod.outside_reach(problem, goal, free)
         if outside is not None:
             raise ProblemError(f"dexterity: --target: {outside}")
-        # sweep 1: a_0, a_1, ...: from the previous direction, else cold
+        # sweep 1: a_0, a_1, ...: continued from the previous direction's IK point (met or
+        # not, as long as the IK converged there: a family may pass through saddles and
+        # become stable again); cold only where there is nothing to continue from
         for k in range(K):
             t0 = time.perf_counter()
-            out, st = solve_direction(problem, goal, vs[k], model, free, neighbours=neighbour(k - 1),
-                                      max_cold=max(1, max_cold))
+            src = through(k - 1)
+            out, st = solve_direction(problem, goal, vs[k], model, free, neighbours=src,
+                                      max_cold=0 if src else max(1, max_cold))
             record(k, out, st, time.perf_counter() - t0)
+            cold_done[k] = not src
         for _ in range(2):  # sweeps the other way (and again if the mirrors found more)
             changed = False
             if both_ways:
-                for k in range(K - 1, -1, -1):
-                    if solved(k) or not neighbour(k + 1):
-                        continue
-                    t0 = time.perf_counter()
-                    out, st = solve_direction(problem, goal, vs[k], model, free,
-                                              neighbours=neighbour(k + 1), max_cold=0)
-                    record(k, out, st, time.perf_counter() - t0)
-                    changed |= solved(k)
-                for k in range(K):  # and forwards once more from what the backward sweep found
-                    if solved(k) or not neighbour(k - 1):
-                        continue
-                    t0 = time.perf_counter()
-                    out, st = solve_direction(problem, goal, vs[k], model, free,
-                                              neighbours=neighbour(k - 1), max_cold=0)
-                    record(k, out, st, time.perf_counter() - t0)
-                    changed |= solved(k)
+                changed |= sweep(range(K - 1, -1, -1), +1)
+                changed |= sweep(range(K), -1)  # and forwards again from what that found
+            # mirror images of solved directions (cheap, often on a family), then the ranked
+            # cold starts where nothing met the goal; each new solution is continued both
+            # ways through the unmet directions next to it
             if mirrors and goal[1] == 0.0 and len(problem.tube.tendons) == 1:
                 for k in range(K):
                     if solved(k):
                         continue
                     src = [(-k) % K] if plane == "front" else [(k - 1) % K, (k + 1) % K]
                     hints = [mirror_inputs(problem, best[j]) | {"label": f"mirror of {math.degrees(angles[j]):.1f} deg"}
-                             for j in src if solved(j)]
+                             for j in src if solved(j) and (j, k) not in mirrored]
+                    mirrored.update((j, k) for j in src)
                     if not hints:
                         continue
                     t0 = time.perf_counter()
                     out, st = solve_direction(problem, goal, vs[k], model, free, hints=hints, max_cold=0)
                     record(k, out, st, time.perf_counter() - t0)
-                    changed |= solved(k)
+                    if solved(k):
+                        changed = True
+                        spread(k)
+            for k in range(K):
+                if solved(k) or cold_done[k]:
+                    continue
+                cold_done[k] = True
+                t0 = time.perf_counter()
+                out, st = solve_direction(problem, goal, vs[k], model, free, max_cold=max(1, max_cold))
+                record(k, out, st, time.perf_counter() - t0)
+                if solved(k):
+                    changed = True
+                    spread(k)
             if not changed:
                 break
     entries = []
@@ -498,7 +552,7 @@ def second_look(problem: Problem, target, entries: list[dict], model: str, free,
                 out = _cold(problem, goal, v, model, free, hint)
             except ProblemError as exc:  # a start the structure cannot take (bounds): recorded
                 attempts.append({"start": label, "status": "failed", "ipopt": str(exc), "iterations": None,
-                                 "position_error": math.inf, "direction_error": math.inf, "stable": None,
+                                 "position_error": None, "direction_error": None, "stable": None,
                                  "forward": None, "extended_balls": hint.get("extended_balls"),
                                  "insertion": hint.get("insertion"), "magnet_clearance": None, "bounds": []})
                 continue

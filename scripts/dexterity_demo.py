@@ -6,13 +6,17 @@ form's dexterous band d_c < r < r_d - d_c (3.2 .. 61.5 mm), at a depth that cent
 insertion range: the tube tip lies one chain length behind the target both for directions
 along +z (insertion about 0) and along -z (about 25 mm), within ik.insertion 0 .. 50 mm.
 
-For each model, every input free (the demonstration), then the reduced sets (no insertion;
-no extension; magnet fixed at its file position) with `--reduced-directions` directions
-per plane. Writes out/dexterity/<model>_<set>/dexterity.json, docs/dexterity_<model>.png
-(every input free) and docs/dexterity_summary_<model>.md (the counts).
+Input sets (``--sets``): ``all`` (every input free), ``paper`` (the paper's inputs: tension,
+rotation, magnet direction; the magnet at its file position), ``paper+position`` (the
+magnet placed too), ``no-insertion``, ``no-extension``, ``magnet-fixed``. Each (model, set,
+plane) is written as soon as it is done, out/dexterity/<model>_<set>_<plane>.json (a
+dexterity.json of one plane), and both planes merged into <model>_<set>.json; with
+``--figure`` the merged document of ``all`` is drawn to docs/dexterity_<model>.png.
+``--second-look`` runs `dexterity_search.second_look` on the unmet directions.
+``--second-look-of FILE`` re-examines an existing dexterity.json instead of solving.
 
-    python scripts/dexterity_demo.py [--models sequential,coupled] [--directions 24]
-                                     [--reduced-directions 8] [--sets all,...] [--max-cold 2] [--tag T]
+    python scripts/dexterity_demo.py [--models sequential,coupled] [--sets all,paper] [--planes front,side]
+                                     [--directions 24] [--max-cold 2] [--second-look] [--figure]
 """
 
 from __future__ import annotations
@@ -25,18 +29,22 @@ import time
 from pathlib import Path
 
 import hybrid_casadi as hc
-from hybrid_casadi.dexterity_search import plot_dexterity
+from hybrid_casadi import dexterity_search as ds
+from hybrid_casadi.jsonio import write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET = (0.025, 0.0, 0.110)
 ALL = "tension,rotation,magnet-direction,magnet-position,insertion,extension"
 SETS = {"all": ALL,
+        "paper": "tension,rotation,magnet-direction",
+        "paper+position": "tension,rotation,magnet-direction,magnet-position",
         "no-insertion": "tension,rotation,magnet-direction,magnet-position,extension",
         "no-extension": "tension,rotation,magnet-direction,magnet-position,insertion",
         "magnet-fixed": "tension,rotation,magnet-direction,insertion,extension"}
 
 
 def line(name: str, model: str, doc: dict) -> str:
+    """One row of the summary table: met / requested per plane, families, switches, seconds."""
     cells = []
     for pl, s in doc["summary"].items():
         fams = ", ".join(f"{k} {n}" for k, n in sorted(s["met_by_family"].items())) or "-"
@@ -46,40 +54,72 @@ def line(name: str, model: str, doc: dict) -> str:
     return f"| {model} | {name} | " + " | ".join(cells) + f" | {doc['seconds']:.0f} |"
 
 
+def merge(docs: list[dict]) -> dict:
+    """Plane documents of one (model, set) -> one dexterity.json document."""
+    out = dict(docs[0])
+    out["planes"] = [p for d in docs for p in d["planes"]]
+    out["directions"] = [e for d in docs for e in d["directions"]]
+    out["summary"] = {p: s for d in docs for p, s in d["summary"].items()}
+    out["seconds"] = sum(d["seconds"] for d in docs)
+    return out
+
+
+def second_look_of(path: Path, problem) -> dict:
+    """`dexterity_search.second_look` over an existing document's unmet directions (in place)."""
+    doc = json.loads(path.read_text())
+    t0 = time.perf_counter()
+    for pl in doc["planes"]:
+        es = [e for e in doc["directions"] if e["plane"] == pl]
+        ds.second_look(problem, doc["target"], es, doc["model"], doc["free"])
+        doc["summary"][pl] = ds.circle_summary(es)
+    doc["second_look_seconds"] = time.perf_counter() - t0
+    return doc
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--problem", default=str(ROOT / "problems" / "dexterity.toml"))
     ap.add_argument("--models", default="sequential,coupled")
+    ap.add_argument("--sets", default="all,paper,paper+position")
+    ap.add_argument("--planes", default="front,side")
     ap.add_argument("--directions", type=int, default=24)
-    ap.add_argument("--reduced-directions", type=int, default=8)
-    ap.add_argument("--sets", default=",".join(SETS))
     ap.add_argument("--max-cold", type=int, default=2, help="ranked cold candidates per unmet direction")
-    ap.add_argument("--tag", default="", help="suffix of the summary file (docs/dexterity_summary<TAG>.md)")
+    ap.add_argument("--second-look", action="store_true", help="second_look at the unmet directions")
+    ap.add_argument("--second-look-of", default=None, metavar="JSON", help="re-examine a dexterity.json")
+    ap.add_argument("--figure", action="store_true", help="draw docs/dexterity_<model>.png from the set 'all'")
     ap.add_argument("--out", default=str(ROOT / "out" / "dexterity"))
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")  # progress on stderr
     problem = hc.load_problem(args.problem)
-    rows = ["| model | free inputs | front | side | seconds |", "|---|---|---|---|---|"]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.second_look_of:
+        src = Path(args.second_look_of)
+        doc = second_look_of(src, problem)
+        dst = src.with_name(src.stem + "_second_look.json")
+        write_json(dst, doc)
+        print(line(",".join(doc["free"]), doc["model"], doc), f"(second look {doc['second_look_seconds']:.0f} s)")
+        print(json.dumps({"written": str(dst)}))
+        return
+    rows = ["| model | free inputs | " + " | ".join(args.planes.split(",")) + " | seconds |",
+            "|---|---|" + "---|" * len(args.planes.split(",")) + "---|"]
     for model in [m.strip() for m in args.models.split(",") if m.strip()]:
         for name in [s.strip() for s in args.sets.split(",") if s.strip()]:
-            k = args.directions if name == "all" else args.reduced_directions
-            t0 = time.perf_counter()
-            r = hc.dexterity(problem, TARGET, plane="both", directions=k, model=model, free=SETS[name],
-                             max_cold=args.max_cold)
-            out = Path(args.out) / f"{model}_{name}"
-            out.mkdir(parents=True, exist_ok=True)
-            (out / "dexterity.json").write_text(r.to_json())
-            if name == "all":
-                plot_dexterity(r.data, ROOT / "docs" / f"dexterity_{model}.png")
-            rows.append(line(name, model, r.data))
-            print(rows[-1], f"({time.perf_counter() - t0:.0f} s)", flush=True)
-    text = ("# Dexterity demonstration (mechanics model, paper V-B)\n\n"
-            f"Target {[1e3 * c for c in TARGET]} mm, problems/dexterity.toml (exact field). "
-            "Met = stable forward re-solve within 0.1 mm and 0.5 deg, magnet clearance held. "
-            "Switches: consecutive met directions (deg) of different families.\n\n" + "\n".join(rows) + "\n")
-    (ROOT / "docs" / f"dexterity_summary{args.tag}.md").write_text(text)
-    print(text)
-    print(json.dumps({"written": str(args.out)}))
+            docs = []
+            for pl in [p.strip() for p in args.planes.split(",") if p.strip()]:
+                r = hc.dexterity(problem, TARGET, plane=pl, directions=args.directions, model=model,
+                                 free=SETS[name], max_cold=args.max_cold, second_look_on=args.second_look)
+                write_json(out / f"{model}_{name}_{pl}.json", r.data)
+                docs.append(r.data)
+                print(line(name, model, r.data), flush=True)
+            doc = merge(docs)
+            write_json(out / f"{model}_{name}.json", doc)
+            if args.figure and name == "all":
+                ds.plot_dexterity(doc, ROOT / "docs" / f"dexterity_{model}.png")
+            rows.append(line(name, model, doc))
+            print(rows[-1], flush=True)
+    print("\n".join(rows))
+    print(json.dumps({"written": str(out)}))
 
 
 if __name__ == "__main__":

@@ -449,3 +449,44 @@ def test_second_look_starts_order_and_replacement(monkeypatch):
         sl = entries[k]["second_look"]
         assert sl["met"] is False and sl["category"] == "local minimum"
         assert sl["attempts"] and sl["attempts"][-1]["start"].startswith("second look: cold rank 3")
+
+
+def test_circle_continues_through_a_saddle_before_any_cold_start(monkeypatch):
+    """The circle's first sweep continues from the previous direction's converged IK point
+    even when that point was not met (a saddle): a family may pass through unstable poses and
+    become stable again, and a continuation step costs a fraction of a cold start. Stubbed
+    solver: 0 deg is met cold, 60 deg only at a saddle, 120..300 deg by continuation; the
+    cold starts go to 0 deg first and to 60 deg only after every continuation (not to 120)."""
+    from types import SimpleNamespace
+
+    p = load_problem(PROBLEMS / "dexterity.toml")
+    free = parse_free(ALL + ",magnet-position")
+    K = 6
+    calls = []
+
+    def out_for(v, status, stable, src):
+        return {"status": status, "reason": None if status == "solved" else "saddle",
+                "forward": {"status": "solved", "stable": stable}, "_rep": SimpleNamespace(success=True),
+                "direction": list(v), "extended_balls": 4, "position_error": 0.0, "direction_error": 0.0,
+                "start": src, "tendon_tensions": [1.0], "base_rotation": 0.0, "insertion": 0.01,
+                "magnet": {"position": [0.05, 0.0, 0.2], "direction": [0.0, 1.0, 0.0]}, "magnet_clearance": 0.02,
+                "tip": [0.025, 0.0, 0.11], "tip_direction": list(v), "stable": stable, "family": "chain_up",
+                "warnings": [], "solver": {"status": "Solve_Succeeded", "iterations": 5}, "free": sorted(free),
+                "goal": [0.025, 0.0, 0.11]}
+
+    def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
+        k = int(round(math.degrees(math.atan2(v[1], v[0])) / 60.0)) % K
+        kind = "continuation" if neighbours else ("hint" if hints else "cold")
+        calls.append((k, kind))
+        if k == 1:  # only a saddle, from anywhere
+            return out_for(v, "unreachable", False, kind), [(0.0, out_for(v, "unreachable", False, kind))]
+        if kind == "cold" and k != 0:
+            return out_for(v, "unreachable", True, kind) | {"position_error": 0.01}, []
+        return out_for(v, "solved", True, kind), []
+
+    monkeypatch.setattr(ds, "solve_direction", fake)
+    entries = ds.solve_circle(p, [0.025, 0.0, 0.110], "front", K, "sequential", free)
+    assert [e["status"] for e in entries] == ["solved", "unreachable"] + ["solved"] * 4
+    assert calls[:K] == [(0, "cold")] + [(k, "continuation") for k in range(1, K)]
+    assert (2, "cold") not in calls
+    assert calls.index((1, "cold")) > K
