@@ -339,23 +339,27 @@ def test_dexterity_figure_follows_the_view_convention(problem, tmp_path):
 
     doc = _fake_doc(problem)
     fig = Figure()
-    axes = [fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)]
+    axes = [fig.add_subplot(2, 2, k + 1) for k in range(4)]
     assert plot_dexterity(doc, axes=axes) is fig
-    front, side = axes
-    assert front.get_xlabel().startswith("y [mm]") and front.get_ylabel().startswith("x [mm]")
-    assert side.get_xlabel().startswith("z [mm]") and side.get_ylabel().startswith("x [mm]")
+    over_front, over_side, front, side = axes  # overviews, then close-ups around the target
+    for ax in (front, over_front):
+        assert ax.get_xlabel().startswith("y [mm]") and ax.get_ylabel().startswith("x [mm]")
+    for ax in (side, over_side):
+        assert ax.get_xlabel().startswith("z [mm]") and ax.get_ylabel().startswith("x [mm]")
     g_front, g_side = np.array([0.0, 25.0]), np.array([110.0, 25.0])
     expect = {"front": [(g_front, [0, 1]), (g_front, [1, 0])], "side": [(g_side, [1, 0]), (g_side, [0, 1])]}
     for ax, plane in ((front, "front"), (side, "side")):
-        arrows = [(t, h) for t, h in _arrows(ax) if np.linalg.norm(h - t) > 11.0]  # the 12 mm request arrows
+        arrows = [(t, h) for t, h in _arrows(ax) if np.linalg.norm(h - t) > 5.0]  # the request arrows
         assert len(arrows) == 2
         for (tail, head), (g, d) in zip(arrows, expect[plane], strict=True):
             d = np.asarray(d, float)
             assert np.allclose((head - tail) / np.linalg.norm(head - tail), d, atol=1e-9)
-            assert np.allclose(tail + 17.0 * d, g, atol=1e-9)  # on the line into the target
-    squares = [ln for ln in front.lines if ln.get_marker() == "s"]
+            to_target = g - tail  # on the line into the target, pointing at it, head short of it
+            assert np.allclose(to_target / np.linalg.norm(to_target), d, atol=1e-9)
+            assert np.linalg.norm(head - tail) < np.linalg.norm(to_target)
+    squares = [ln for ln in over_front.lines if ln.get_marker() == "s"]
     assert np.allclose(squares[0].get_xydata()[0], [20.0, 50.0])  # (y, x) mm
-    squares = [ln for ln in side.lines if ln.get_marker() == "s"]
+    squares = [ln for ln in over_side.lines if ln.get_marker() == "s"]
     assert np.allclose(squares[0].get_xydata()[0], [150.0, 50.0])  # (z, x) mm
     path = tmp_path / "dex.png"
     ds.plot_dexterity(doc, path)
