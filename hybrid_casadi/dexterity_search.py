@@ -158,6 +158,16 @@ def _cold(problem, goal, v, model, free, hint) -> dict:
     return ikmod._attempt(prob_n, goal, v, model, free, False, 0, hint=hint)
 
 
+def _not_tried(problem: Problem, v) -> dict:
+    """The stand-in attempt of a direction no start reached (the cold-start budget spent)."""
+    return {"status": "failed", "reason": "not tried", "tendon_tensions": [t.tension for t in problem.tube.tendons],
+            "base_rotation": problem.tube.base_rotation, "insertion": 0.0,
+            "extended_balls": problem.chain.extended_balls,
+            "magnet": {"position": list(problem.magnet.position), "direction": list(problem.magnet.direction)},
+            "magnet_clearance": None, "tip": None, "tip_direction": None, "position_error": None,
+            "direction_error": None, "stable": None, "family": None, "warnings": [], "start": None}
+
+
 def _entry(plane: str, angle: float, v, out: dict, seconds: float) -> dict:
     """One entry of dexterity.json's "directions" (docs/interface.md), SI units."""
     fwd = out.get("forward") or {}
@@ -179,7 +189,8 @@ def _entry(plane: str, angle: float, v, out: dict, seconds: float) -> dict:
 
 def solve_circle(problem: Problem, target, plane: str, directions: int, model: str = "sequential",
                  free=None, *, max_cold: int = 2, both_ways: bool = True,
-                 mirrors: bool = True, second_look_on: bool = False) -> list[dict]:
+                 mirrors: bool = True, second_look_on: bool = False,
+                 cold_budget: float | None = None) -> list[dict]:
     """Solve K approach directions around one plane's circle at ``target`` (one task).
 
     Parameters
@@ -203,6 +214,11 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         The backward sweep and the mirror-image starts (see the module docstring).
     second_look_on : bool
         Then `second_look` at the directions still unmet (more starts, each miss classified).
+    cold_budget : float, optional
+        Seconds: once the circle has taken this long, no further ranked cold starts (after
+        the first direction's) are tried; the continuation and mirror starts still are. The
+        directions left are reported with the closest pose found and "cold starts skipped:
+        budget spent" in their reason (for the slow coupled model).
 
     Returns
     -------
@@ -240,6 +256,8 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
             LOG.info("%s %s %.1f deg: %s (%s, %.1f s)", model, plane, math.degrees(angles[k]), out["status"],
                      out.get("start"), dt)
 
+    t_circle = time.perf_counter()
+    skipped: set[int] = set()
     path: list[dict | None] = [None] * K  # the last converged IK point at each direction
     cold_done = [False] * K
 
@@ -306,6 +324,9 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         for k in range(K):
             t0 = time.perf_counter()
             src = through(k - 1)
+            if not src and k > 0 and cold_budget is not None and t0 - t_circle > cold_budget:
+                skipped.add(k)
+                continue
             out, st = solve_direction(problem, goal, vs[k], model, free, neighbours=src,
                                       max_cold=0 if src else max(1, max_cold))
             record(k, out, st, time.perf_counter() - t0)
@@ -337,7 +358,11 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
             for k in range(K):
                 if solved(k) or cold_done[k]:
                     continue
+                if cold_budget is not None and time.perf_counter() - t_circle > cold_budget:
+                    skipped.add(k)
+                    continue
                 cold_done[k] = True
+                skipped.discard(k)
                 t0 = time.perf_counter()
                 out, st = solve_direction(problem, goal, vs[k], model, free, max_cold=max(1, max_cold))
                 record(k, out, st, time.perf_counter() - t0)
@@ -348,9 +373,11 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
                 break
     entries = []
     for k in range(K):
-        out = best[k]
+        out = best[k] if best[k] is not None else _not_tried(problem, vs[k])
         e = _entry(plane, angles[k], vs[k], out, seconds[k])
         e["attempts"] = tried[k]
+        if k in skipped and e["status"] != "solved":
+            e["reason"] = "; ".join(filter(None, [e["reason"], f"cold starts skipped: budget {cold_budget:g} s spent"]))
         entries.append(e)
     if second_look_on:
         with ipopt_print_level(problem.solver.print_level):

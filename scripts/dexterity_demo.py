@@ -16,7 +16,8 @@ dexterity.json of one plane), and both planes merged into <model>_<set>.json; wi
 ``--second-look-of FILE`` re-examines an existing dexterity.json instead of solving.
 
     python scripts/dexterity_demo.py [--models sequential,coupled] [--sets all,paper] [--planes front,side]
-                                     [--directions 24] [--max-cold 2] [--second-look] [--figure]
+                                     [--directions 24] [--max-cold 2] [--cold-budget S] [--second-look]
+                                     [--figure]
 """
 
 from __future__ import annotations
@@ -84,6 +85,8 @@ def main(argv=None) -> None:
     ap.add_argument("--planes", default="front,side")
     ap.add_argument("--directions", type=int, default=24)
     ap.add_argument("--max-cold", type=int, default=2, help="ranked cold candidates per unmet direction")
+    ap.add_argument("--cold-budget", type=float, default=None, metavar="S",
+                    help="seconds per circle after which no more ranked cold starts (coupled)")
     ap.add_argument("--second-look", action="store_true", help="second_look at the unmet directions")
     ap.add_argument("--second-look-of", default=None, metavar="JSON", help="re-examine a dexterity.json")
     ap.add_argument("--figure", action="store_true", help="draw docs/dexterity_<model>.png from the set 'all'")
@@ -108,7 +111,8 @@ def main(argv=None) -> None:
             docs = []
             for pl in [p.strip() for p in args.planes.split(",") if p.strip()]:
                 r = hc.dexterity(problem, TARGET, plane=pl, directions=args.directions, model=model,
-                                 free=SETS[name], max_cold=args.max_cold, second_look_on=args.second_look)
+                                 free=SETS[name], max_cold=args.max_cold, second_look_on=args.second_look,
+                                 cold_budget=args.cold_budget)
                 write_json(out / f"{model}_{name}_{pl}.json", r.data)
                 docs.append(r.data)
                 print(line(name, model, r.data), flush=True)

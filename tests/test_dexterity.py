@@ -494,3 +494,8 @@ def test_circle_continues_through_a_saddle_before_any_cold_start(monkeypatch):
     assert calls[:K] == [(0, "cold")] + [(k, "continuation") for k in range(1, K)]
     assert (2, "cold") not in calls
     assert calls.index((1, "cold")) > K
+    # with the cold-start budget spent at once, 60 deg gets no cold start and says so
+    calls.clear()
+    entries = ds.solve_circle(p, [0.025, 0.0, 0.110], "front", K, "sequential", free, cold_budget=0.0)
+    assert (1, "cold") not in calls and calls[0] == (0, "cold")
+    assert entries[1]["status"] == "unreachable" and "budget 0 s spent" in entries[1]["reason"]
