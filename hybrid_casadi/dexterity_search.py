@@ -279,6 +279,11 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
 
     mirrored: set = set()
 
+    def gap(k):
+        """Steps from direction k to the nearest solved direction (K when none is)."""
+        d = [min((k - j) % K, (j - k) % K) for j in range(K) if solved(j)]
+        return min(d) if d else K
+
     def spread(k):
         """Continue from a new solution at k both ways through the unmet directions."""
         for side in (+1, -1):
@@ -355,12 +360,14 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
                     if solved(k):
                         changed = True
                         spread(k)
-            for k in range(K):
-                if solved(k) or cold_done[k]:
-                    continue
+            while True:  # the unmet direction farthest from every solved one first (a gap's middle)
+                todo = [k for k in range(K) if not solved(k) and not cold_done[k]]
+                if not todo:
+                    break
+                k = max(todo, key=lambda k: (gap(k), -k))
                 if cold_budget is not None and time.perf_counter() - t_circle > cold_budget:
-                    skipped.add(k)
-                    continue
+                    skipped.update(todo)
+                    break
                 cold_done[k] = True
                 skipped.discard(k)
                 t0 = time.perf_counter()
