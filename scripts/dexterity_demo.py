@@ -65,6 +65,38 @@ def merge(docs: list[dict]) -> dict:
     return out
 
 
+def report(paths) -> str:
+    """Markdown rows of finished runs: per plane met / requested, the met angles (deg), families,
+    switches, the unmet directions' second-look categories, the magnet clearance range (mm),
+    the time of the circle and its warm continuation steps (s)."""
+    rows = ["| run | plane | met | met angles (deg) | families | switches (deg) | unmet: category | "
+            "clearance (mm) | circle (s) | warm steps: median (s), solves/s |", "|---" * 10 + "|"]
+    for path in paths:
+        doc = json.loads(Path(path).read_text())
+        for pl in doc["planes"]:
+            es = [e for e in doc["directions"] if e["plane"] == pl]
+            met = [e for e in es if e["status"] == "solved"]
+            s = ds.circle_summary(es)
+            angles = ", ".join(f"{math.degrees(e['angle']):.0f}" for e in met) or "-"
+            fams = ", ".join(f"{k} {n}" for k, n in sorted(s["met_by_family"].items())) or "-"
+            sw = "; ".join(f"{math.degrees(a):.0f}/{math.degrees(b):.0f}" for a, b in
+                           (x["between"] for x in s["switches"])) or "-"
+            cats: dict[str, int] = {}
+            for e in es:
+                if e["status"] != "solved":
+                    c = (e.get("second_look") or {}).get("category", "not examined")
+                    cats[c] = cats.get(c, 0) + 1
+            unmet = ", ".join(f"{c} {n}" for c, n in sorted(cats.items())) or "-"
+            cl = [e["magnet_clearance"] for e in met if e.get("magnet_clearance") is not None]
+            clr = f"{1e3 * min(cl):.1f}-{1e3 * max(cl):.1f}" if cl else "-"
+            warm = sorted(e["seconds"] for e in met if str(e.get("start", "")).startswith("continuation"))
+            w = (f"{warm[len(warm) // 2]:.2f}, {len(warm) / sum(warm):.1f}" if warm else "-")
+            secs = sum(e["seconds"] for e in es)
+            rows.append(f"| {Path(path).stem} | {pl} | {len(met)}/{len(es)} | {angles} | {fams} | {sw} | {unmet} | "
+                        f"{clr} | {secs:.0f} | {w} |")
+    return "\n".join(rows)
+
+
 def second_look_of(path: Path, problem) -> dict:
     """`dexterity_search.second_look` over an existing document's unmet directions (in place)."""
     doc = json.loads(path.read_text())
@@ -90,8 +122,12 @@ def main(argv=None) -> None:
     ap.add_argument("--second-look", action="store_true", help="second_look at the unmet directions")
     ap.add_argument("--second-look-of", default=None, metavar="JSON", help="re-examine a dexterity.json")
     ap.add_argument("--figure", action="store_true", help="draw docs/dexterity_<model>.png from the set 'all'")
+    ap.add_argument("--report", nargs="+", default=None, metavar="JSON", help="markdown table of finished runs")
     ap.add_argument("--out", default=str(ROOT / "out" / "dexterity"))
     args = ap.parse_args(argv)
+    if args.report:
+        print(report(args.report))
+        return
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")  # progress on stderr
     problem = hc.load_problem(args.problem)
     out = Path(args.out)
