@@ -507,7 +507,7 @@ def classify_miss(problem: Problem, goal, v, free, attempts: list[dict], reason:
 
 def second_look(problem: Problem, target, entries: list[dict], model: str, free, *,
                 max_cold: int = 2, extra_cold: int = SECOND_LOOK_COLD,
-                max_attempts: int = SECOND_LOOK_ATTEMPTS) -> list[dict]:
+                max_attempts: int = SECOND_LOOK_ATTEMPTS, angles=None) -> list[dict]:
     """A checked second look at the unmet directions of one plane's circle (in place).
 
     For each unmet entry, new starts, stopping at the first that meets the goal:
@@ -521,7 +521,8 @@ def second_look(problem: Problem, target, entries: list[dict], model: str, free,
     3. the ranked cold (extension, insertion) candidates ``max_cold`` .. ``max_cold +
        extra_cold - 1`` that the search did not try, each with both magnet starts.
 
-    At most ``max_attempts`` starts per direction, in that order. Every attempt is recorded
+    At most ``max_attempts`` starts per direction, in that order (0: only classify the
+    search's own attempts; ``angles``, rad: new starts only at these directions). Every attempt is recorded
     (`attempt_summary`) and the miss classified (`classify_miss`) over these and the
     search's own attempts (the entry's ``attempts``).
     A direction met here is replaced by the new solution (``start`` says which); every
@@ -552,6 +553,8 @@ def second_look(problem: Problem, target, entries: list[dict], model: str, free,
     for k, e in enumerate(entries):
         if solved[k]:
             continue
+        n_try = max_attempts if angles is None or any(abs(math.remainder(e["angle"] - a, 2 * math.pi)) < 1e-6
+                                                      for a in angles) else 0
         t0 = time.perf_counter()
         v = np.asarray(e["direction"], float)
         starts: list[tuple[str, dict]] = []
@@ -581,7 +584,7 @@ def second_look(problem: Problem, target, entries: list[dict], model: str, free,
                                f"insertion {1e3 * cand['insertion']:.1f} mm, magnet "
                                f"{'ahead' if j == 0 else 'beside'}", dict(cand) | mag))
         attempts, found = [], None
-        for label, hint in starts[:max_attempts]:
+        for label, hint in starts[:n_try]:
             try:
                 out = _cold(problem, goal, v, model, free, hint)
             except ProblemError as exc:  # a start the structure cannot take (bounds): recorded

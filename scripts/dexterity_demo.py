@@ -97,13 +97,14 @@ def report(paths) -> str:
     return "\n".join(rows)
 
 
-def second_look_of(path: Path, problem) -> dict:
+def second_look_of(path: Path, problem, max_attempts: int = ds.SECOND_LOOK_ATTEMPTS, angles=None) -> dict:
     """`dexterity_search.second_look` over an existing document's unmet directions (in place)."""
     doc = json.loads(path.read_text())
     t0 = time.perf_counter()
     for pl in doc["planes"]:
         es = [e for e in doc["directions"] if e["plane"] == pl]
-        ds.second_look(problem, doc["target"], es, doc["model"], doc["free"])
+        ds.second_look(problem, doc["target"], es, doc["model"], doc["free"], max_attempts=max_attempts,
+                       angles=angles)
         doc["summary"][pl] = ds.circle_summary(es)
     doc["second_look_seconds"] = time.perf_counter() - t0
     return doc
@@ -122,6 +123,10 @@ def main(argv=None) -> None:
     ap.add_argument("--second-look", action="store_true", help="second_look at the unmet directions")
     ap.add_argument("--second-look-of", default=None, metavar="JSON", help="re-examine a dexterity.json")
     ap.add_argument("--figure", action="store_true", help="draw docs/dexterity_<model>.png from the set 'all'")
+    ap.add_argument("--second-look-attempts", type=int, default=ds.SECOND_LOOK_ATTEMPTS, metavar="N",
+                    help="new starts per unmet direction (0: classify the search's attempts only)")
+    ap.add_argument("--second-look-angles", default=None, metavar="DEG,...",
+                    help="new starts only at these directions (the others are classified)")
     ap.add_argument("--report", nargs="+", default=None, metavar="JSON", help="markdown table of finished runs")
     ap.add_argument("--out", default=str(ROOT / "out" / "dexterity"))
     args = ap.parse_args(argv)
@@ -134,7 +139,9 @@ def main(argv=None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     if args.second_look_of:
         src = Path(args.second_look_of)
-        doc = second_look_of(src, problem)
+        angles = None if args.second_look_angles is None else \
+            [math.radians(float(a)) for a in args.second_look_angles.split(",")]
+        doc = second_look_of(src, problem, args.second_look_attempts, angles)
         dst = src.with_name(src.stem + "_second_look.json")
         write_json(dst, doc)
         print(line(",".join(doc["free"]), doc["model"], doc), f"(second look {doc['second_look_seconds']:.0f} s)")
