@@ -476,7 +476,7 @@ def classify_miss(problem: Problem, goal, v, free, attempts: list[dict], reason:
                 or a["forward"] != "solved"]
     best_stable = min(stable, key=lambda a: 1e3 * a["position_error"] + math.degrees(a["direction_error"]),
                       default=None)
-    facts = {"attempts": len(attempts), "saddles_meeting_goal": len(saddles),
+    facts = {"n_attempts": len(attempts), "saddles_meeting_goal": len(saddles),
              "iteration_limit": sum(a["ipopt"] == "Maximum_Iterations_Exceeded" for a in attempts),
              "not_converged": len(not_conv), "closed_form_residual": closest_cf,
              "closest_stable": None if best_stable is None else

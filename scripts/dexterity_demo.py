@@ -70,7 +70,7 @@ def report(paths) -> str:
     switches, the unmet directions' second-look categories, the magnet clearance range (mm),
     the time of the circle and its warm continuation steps (s)."""
     rows = ["| run | plane | met | met angles (deg) | families | switches (deg) | unmet: category | "
-            "clearance (mm) | circle (s) | warm steps: median (s), solves/s |", "|---" * 10 + "|"]
+            "clearance (mm) | circle (s) | met by continuation: median s per direction |", "|---" * 10 + "|"]
     for path in paths:
         doc = json.loads(Path(path).read_text())
         for pl in doc["planes"]:
@@ -90,7 +90,7 @@ def report(paths) -> str:
             cl = [e["magnet_clearance"] for e in met if e.get("magnet_clearance") is not None]
             clr = f"{1e3 * min(cl):.1f}-{1e3 * max(cl):.1f}" if cl else "-"
             warm = sorted(e["seconds"] for e in met if str(e.get("start", "")).startswith("continuation"))
-            w = (f"{warm[len(warm) // 2]:.2f}, {len(warm) / sum(warm):.1f}" if warm else "-")
+            w = f"{warm[len(warm) // 2]:.2f}" if warm else "-"
             secs = sum(e["seconds"] for e in es)
             rows.append(f"| {Path(path).stem} | {pl} | {len(met)}/{len(es)} | {angles} | {fams} | {sw} | {unmet} | "
                         f"{clr} | {secs:.0f} | {w} |")
