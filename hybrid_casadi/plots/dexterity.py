@@ -78,8 +78,8 @@ def _panel(ax, doc: dict, plane: str, cmap, zoom: bool = False) -> None:
         ax.set_xlim(g[0] - ZOOM, g[0] + ZOOM)
         ax.set_ylim(g[1] - ZOOM, g[1] + ZOOM)
         zero = "a = 0 up (+x), 90 deg right (+y)" if plane == "front" else "a = 0 right (+z), 90 deg up (+x)"
-        title = (f"{plane} view, close-up: arrows = requested directions into the target\n"
-                 f"(green met, grey not; {zero}); black ticks = reached")
+        title = (f"{plane} view, close-up: requested directions\n(arrows into the target, green met, grey not;\n"
+                 f"{zero}); black ticks: reached")
     else:
         ax.plot(*v.project(np.zeros(3)), "k+", ms=8, zorder=4)  # the base at zero insertion
         allp = np.vstack(pts)
@@ -137,6 +137,6 @@ def plot_dexterity(doc: dict, path=None, *, axes=None, dpi: float = 120):
                  f"free: {', '.join(doc['free'])}; met = stable, within 0.1 mm / 0.5 deg\n"
                  "met poses overlaid (solid chain_up, dashed chain_down; colour = requested angle); "
                  "squares: the magnet's centre with its dipole; +: the base at zero insertion", fontsize=8.5)
-    fig.subplots_adjust(top=0.88, wspace=0.28, hspace=0.25)
+    fig.subplots_adjust(top=0.88, wspace=0.28, hspace=0.4)
     save(fig, path, dpi)
     return fig
