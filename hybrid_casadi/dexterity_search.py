@@ -513,8 +513,8 @@ def second_look(problem: Problem, target, entries: list[dict], model: str, free,
     For each unmet entry, new starts, stopping at the first that meets the goal:
 
     1. the mirror images (y -> -y, `mirror_inputs`) of the solved directions nearest to its
-       mirror direction (front: -a and its two neighbours; side: the two nearest solved
-       directions on each side), the ones the search already tried left out;
+       mirror direction (front: -a and its two neighbours; side: the nearest solved
+       direction on each side), the ones the search already tried left out;
     2. the inputs of the nearest solved direction on each side, unmirrored (a cold solve
        that holds the magnet at that pose, then releases it: another route than the
        continuation, which the search tried from the immediate neighbours);
@@ -564,7 +564,7 @@ def second_look(problem: Problem, target, entries: list[dict], model: str, free,
                 src = [j for j in ((m - 1) % K, (m + 1) % K) if solved[j]]  # the search tried m itself
                 src += [j for j in nearest(m, -1, 1) + nearest(m, 1, 1) if j not in src and j != m]
             else:  # the search tried the immediate neighbours' mirrors
-                src = [j for j in nearest(k, -1, 2) + nearest(k, 1, 2) if (j - k) % K not in (1, K - 1)]
+                src = [j for j in nearest(k, -1) + nearest(k, 1) if (j - k) % K not in (1, K - 1)]
             for j in dict.fromkeys(src):
                 starts.append((f"second look: mirror of {math.degrees(entries[j]['angle']):.1f} deg",
                                mirror_inputs(problem, entries[j])))
