@@ -97,6 +97,30 @@ def report(paths) -> str:
     return "\n".join(rows)
 
 
+def reach_table(problem, directions: int) -> str:
+    """Markdown: per input set and plane, the directions the closed form reaches (the tube
+    tip within `dexterity_search.REACH_RESIDUAL` of its place one straight chain length behind
+    the target for some allowed extension and insertion, `ik.rank_extensions`): the geometric
+    part of what each input adds, before any magnet or stability question."""
+    from hybrid_casadi import ik as ikmod
+
+    rows = ["| free inputs | " + " | ".join(f"{pl}: reached by the closed form" for pl in ds.PLANES) + " |",
+            "|---|---|---|"]
+    for name, free in SETS.items():
+        fr = ikmod.parse_free(free)
+        cells = []
+        for pl in ds.PLANES:
+            ok = []
+            for k in range(directions):
+                a = 2 * math.pi * k / directions
+                res = min(c["residual"] for c in ikmod.rank_extensions(problem, TARGET, ds.direction_of(pl, a), fr))
+                if res <= ds.REACH_RESIDUAL:
+                    ok.append(round(math.degrees(a)))
+            cells.append(f"{len(ok)}/{directions} ({', '.join(map(str, ok)) or '-'})")
+        rows.append(f"| {name} ({free}) | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
 def second_look_of(path: Path, problem, max_attempts: int = ds.SECOND_LOOK_ATTEMPTS, angles=None) -> dict:
     """`dexterity_search.second_look` over an existing document's unmet directions (in place)."""
     doc = json.loads(path.read_text())
@@ -127,11 +151,15 @@ def main(argv=None) -> None:
                     help="new starts per unmet direction (0: classify the search's attempts only)")
     ap.add_argument("--second-look-angles", default=None, metavar="DEG,...",
                     help="new starts only at these directions (the others are classified)")
+    ap.add_argument("--reach", action="store_true", help="markdown: directions the closed form reaches per set")
     ap.add_argument("--report", nargs="+", default=None, metavar="JSON", help="markdown table of finished runs")
     ap.add_argument("--out", default=str(ROOT / "out" / "dexterity"))
     args = ap.parse_args(argv)
     if args.report:
         print(report(args.report))
+        return
+    if args.reach:
+        print(reach_table(hc.load_problem(args.problem), args.directions))
         return
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")  # progress on stderr
     problem = hc.load_problem(args.problem)
