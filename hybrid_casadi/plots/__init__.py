@@ -3,7 +3,8 @@
 One view convention for every figure (`views`): front = looking along +z (y right, x up),
 side = z right, x up. Modules: `views` (the convention, the magnet outline, depth
 markers), `robot` (one robot: `plot_robot`, `plot_view`), `workspace` (`plot_workspace`),
-`batch` (`plot_case`, `plot_summary`), `export` (`export_vtk`, `export_html`).
+`batch` (`plot_case`, `plot_summary`), `dexterity` (`plot_dexterity`), `export` (`export_vtk`,
+`export_html`).
 
 Every plot function returns the matplotlib Figure, accepts axes to draw into (notebooks)
 and writes a file when given a path. Nothing here imports matplotlib until a plot function
@@ -17,7 +18,7 @@ import importlib
 _NAMES = {"plot_robot": "robot", "plot_view": "robot", "draw_3d": "robot", "_draw_view": "robot",
           "plot_workspace": "workspace", "plot_case": "batch", "plot_summary": "batch",
           "export_vtk": "export", "export_html": "export", "use_file_backend": "robot",
-          "VIEWS": "views", "View": "views", "get_view": "views"}
+          "VIEWS": "views", "View": "views", "get_view": "views", "plot_dexterity": "dexterity"}
 
 __all__ = sorted(n for n in _NAMES if not n.startswith("_"))
 
