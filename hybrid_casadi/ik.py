@@ -409,7 +409,7 @@ def rank_extensions(problem: Problem, goal, goal_dir, free: frozenset[str]) -> l
         if r >= lateral(kmax):
             k, res_r = kmax, r - lateral(kmax)
         else:
-            k, res_r = (brentq(lambda kk, r=r: lateral(kk) - r, 1e-12, kmax) if r > 0 else 0.0), 0.0
+            k, res_r = (brentq(lambda kk, r=r: lateral(kk) - r, 1e-12, kmax) if r > lateral(1e-12) else 2 * r / L), 0.0
         axial = L * math.sin(k) / k if k > 1e-12 else L
         need = q[2] - axial
         ins = float(np.clip(need, problem.ik.insertion_min, problem.ik.insertion_max)) if ins_free else 0.0

@@ -76,6 +76,23 @@ def test_free_and_planes_validated():
     assert np.allclose(v, [[0, 0, 1], [1, 0, 0], [0, 0, -1], [-1, 0, 0]], atol=1e-15)
 
 
+def test_rank_extensions_goal_on_the_axis_of_a_straight_tube():
+    """r = d / 2, side plane, 30 deg: one ball along v puts the tube tip at r = 1e-19 m, below
+    the bracket of the curvature root (it raised, and the whole circle task failed). The
+    candidate must be the (almost) straight tube: no tension, the tip on the axis."""
+    from hybrid_casadi import ik
+
+    p = hc.load_problem(PROBLEMS / "dexterity.toml")
+    free = ik.parse_free("tension,rotation,magnet-direction,magnet-position,insertion,extension")
+    t = mw.target_point(p, p.chain.ball_diameter / 2, mw.default_depth(p))
+    for deg in (30.0, 150.0):
+        v = mw.plane_direction("side", math.radians(deg))
+        one = next(c for c in ik.rank_extensions(p, t, v, free) if c["extended_balls"] == 1)
+        q = t - p.chain.ball_diameter * v
+        assert abs(q[0]) < 1e-15 and one["tensions"][0] < 1e-9
+        assert np.allclose(one["tube_tip"][:2], q[:2], atol=1e-12)
+
+
 # ---------------------------------------------------------------------- same results
 def test_workspace_on_cluster_matches_serial(cluster, tmp_path):
     """3 r x 8 directions x 2 planes (closed-form circles: exact, so 'identical' is exact)."""
