@@ -18,7 +18,7 @@ Per point and plane (each direction stands for an arc of 2 pi / K):
 * ``closed_form_range`` (rad): the closed form's beta_M(r) (front) or alpha_M(r) (side).
 
 One task is one (depth, r, plane) circle, solved as a continuation (each direction warm-
-started from its neighbour) by `circle_solver`; tasks run on an engine of
+started from its neighbour) by `hybrid_casadi.dexterity_search.solve_circle`; tasks run on an engine of
 `hybrid_casadi.runs` (serial or Dask) and each result is stored as it arrives, so a rerun
 resumes.
 """
@@ -30,7 +30,7 @@ import io
 import math
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -134,34 +134,6 @@ def _entry(plane: str, angle: float, v, r: dict, problem: Problem) -> dict:
     }
 
 
-def fallback_solve_circle(problem: Problem, target, plane: str, directions: int, model: str,
-                          free: Sequence[str], starts: int = 1) -> list[dict]:
-    """One circle of approach directions with today's IK (`hybrid_casadi.ik.ik_result`).
-
-    Direction k is warm-started from direction k - 1 (the first one cold); each direction
-    tries the warm start, then ``starts`` cold starts. Free inputs: tension, rotation and
-    magnet direction always, ``magnet-position`` (``place_magnet``) optionally; insertion
-    and extension need the dexterity search (`circle_solver`). Returns one
-    ``dexterity.json`` "directions" entry per direction (insertion 0 m, the file's
-    extended balls, family None).
-    """
-    from .ik import ik_result
-
-    missing = [n for n in DEFAULT_FREE if n not in free]
-    extra = [n for n in free if n in ("insertion", "extension")]
-    if missing or extra:
-        raise ProblemError(f"--free: {','.join(missing + extra)}: this installation's IK frees exactly "
-                           "tension, rotation, magnet-direction (and optionally magnet-position); "
-                           "insertion and extension need hybrid_casadi.dexterity_search")
-    place = "magnet-position" in free
-    out = []
-    for k, a in enumerate(circle_angles(directions)):
-        v = plane_direction(plane, a)
-        r = ik_result(problem, target, v, model=model, place_magnet=place, warm=k > 0, max_starts=starts)
-        out.append(_entry(plane, a, v, r, problem))
-    return out
-
-
 def closed_form_circle(problem: Problem, target, plane: str, directions: int, model: str = "closed-form",
                        free: Sequence[str] = DEFAULT_FREE) -> list[dict]:
     """The circle with the closed form's geometric IK (section III-B, no paper bound):
@@ -177,19 +149,6 @@ def closed_form_circle(problem: Problem, target, plane: str, directions: int, mo
             r = dict(r, status="unreachable", reason="degenerate: s* = 0 (no chain extended)")
         out.append(_entry(plane, a, v, r, problem))
     return out
-
-
-def circle_solver() -> Callable[..., list[dict]]:
-    """The per-task circle solver of the mechanics models (the one place to switch it).
-
-    `hybrid_casadi.dexterity_search.solve_circle` (insertion, extension, systematic starts,
-    families) when it is installed, else `fallback_solve_circle`.
-    """
-    try:
-        from .dexterity_search import solve_circle  # type: ignore[import-not-found]
-    except ImportError:
-        return fallback_solve_circle
-    return solve_circle
 
 
 def _reset_warm_state() -> None:
@@ -238,7 +197,9 @@ def circle_task(problem: Problem, target, plane: str, directions: int, model: st
             entries = closed_form_circle(problem, target, plane, directions)
         else:
             _reset_warm_state()
-            entries = circle_solver()(problem, target, plane, directions, model, tuple(free))
+            from .dexterity_search import solve_circle
+
+            entries = solve_circle(problem, target, plane, directions, model, tuple(free))
     except Exception as exc:  # noqa: BLE001 - a task reports, the run goes on
         return {"status": "failed", "reason": " ".join(f"{type(exc).__name__}: {exc}".split()),
                 "seconds": time.perf_counter() - t0}
@@ -374,7 +335,7 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
             if res is not None:
                 results[key] = res
                 reused.append(key)
-    todo = [s for s in specs if s[0] not in results]
+    todo = longest_first([s for s in specs if s[0] not in results], problem, store)
     engine = engine or SerialEngine()
     fps = {s[0]: s[1] for s in specs}
     t0 = time.perf_counter()
@@ -402,6 +363,39 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
                              r=[float(r) for r in r_values], run=doc_out["run"])
         write_outputs(Path(out), doc_out)
     return doc_out
+
+
+def longest_first(specs: list, problem: Problem, store=None) -> list:
+    """The tasks in decreasing order of their expected cost (longest-processing-time first,
+    the classic list-scheduling rule: with K tasks of very unequal length on W workers the
+    run ends at most (4/3 - 1/(3W)) times the best possible instead of up to twice).
+
+    The cost of a circle is its ``seconds`` from an earlier run in the same store, when
+    there is one (any inputs; a circle never timed counts as the longest timed one); among
+    equal costs circles whose r lies outside the closed form's dexterous band come first:
+    their unmet directions each cost cold starts, while a met circle is mostly cheap warm
+    continuation steps. Ties keep the given order. The result of
+    a task does not depend on the order (each circle starts from cold, `_reset_warm_state`).
+    """
+    lo, hi = None, None
+    try:
+        from .closedform import workspace_result
+
+        lo, hi = workspace_result(problem, points=3)["dexterous_band"]
+    except Exception:  # noqa: BLE001 - only an ordering hint
+        pass
+
+    prev = {s[0]: store.previous_seconds(s[0]) for s in specs} if store is not None else {}
+    known = [t for t in prev.values() if t is not None]
+    unknown = max(known) if known else 0.0  # a circle never timed may be long: early
+
+    def cost(item):
+        i, spec = item
+        seconds = prev.get(spec[0])
+        outside = lo is not None and not lo < spec[4] < hi
+        return (-(unknown if seconds is None else seconds), 0 if outside else 1, i)
+
+    return [s for _, s in sorted(enumerate(specs), key=cost)]
 
 
 def _builds(results: dict, todo) -> dict:

@@ -69,9 +69,8 @@ def test_arcs_match_brute_force(k):
 def test_free_and_planes_validated():
     with pytest.raises(ProblemError, match="--free"):
         mw.parse_free("tension,warp")
-    with pytest.raises(ProblemError, match="insertion"):
-        mw.fallback_solve_circle(hc.load_problem(PAPER), [0.02, 0, 0.09], "front", 4, "sequential",
-                                 ("tension", "rotation", "magnet-direction", "insertion"))
+    with pytest.raises(ProblemError, match="--free"):
+        mw.parse_free(" , ")
     v = [mw.plane_direction("side", a) for a in mw.circle_angles(4)]
     assert np.allclose(v, [[0, 0, 1], [1, 0, 0], [0, 0, -1], [-1, 0, 0]], atol=1e-15)
 
@@ -91,6 +90,20 @@ def test_rank_extensions_goal_on_the_axis_of_a_straight_tube():
         q = t - p.chain.ball_diameter * v
         assert abs(q[0]) < 1e-15 and one["tensions"][0] < 1e-9
         assert np.allclose(one["tube_tip"][:2], q[:2], atol=1e-12)
+
+
+def test_longest_first_order(tmp_path):
+    """Timed circles of an earlier run go longest first, a never-timed one counts as the
+    longest; untimed circles outside the closed-form band before those inside."""
+    from hybrid_casadi.runs import TaskStore
+
+    p = hc.load_problem(PAPER)
+    specs = [(f"t{i}", "fp", (), 0.1, r, "front") for i, r in enumerate([0.01, 0.02, 0.09, 0.03])]
+    assert [s[0] for s in mw.longest_first(specs, p)] == ["t2", "t0", "t1", "t3"]  # 0.09 m: beyond r_d
+    store = TaskStore(tmp_path, "workspace")
+    for key, sec in (("t0", 5.0), ("t1", 50.0), ("t3", 20.0)):
+        store.save(key, "old", {"status": "done", "seconds": sec})
+    assert [s[0] for s in mw.longest_first(specs, p, store)] == ["t2", "t1", "t3", "t0"]  # t2 ties t1, outside
 
 
 # ---------------------------------------------------------------------- same results

@@ -80,6 +80,17 @@ class TaskStore:
             return None
         return result
 
+    def previous_seconds(self, key: str) -> float | None:
+        """s: the ``seconds`` of task `key`'s stored result whatever its fingerprint (a cost
+        estimate for ordering a rerun or a changed run longest-first), None when unknown."""
+        try:
+            with open(self.path(key), encoding="utf-8") as fh:
+                result = json.load(fh).get("result")
+        except (OSError, ValueError, AttributeError):
+            return None
+        seconds = result.get("seconds") if isinstance(result, dict) else None
+        return float(seconds) if isinstance(seconds, int | float) else None
+
     def save(self, key: str, fp: str, result: Any) -> None:
         """Write one task's result atomically."""
         write_json(self.path(key), {"key": key, "fingerprint": fp, "result": result})
