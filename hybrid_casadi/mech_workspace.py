@@ -43,6 +43,9 @@ PLANES = ("front", "side")
 FREE_NAMES = ("tension", "rotation", "magnet-direction", "magnet-position", "insertion", "extension")
 DEFAULT_FREE = ("tension", "rotation", "magnet-direction")
 MECH_MODELS = ("sequential", "coupled")
+DEFAULT_MAX_COLD = 2
+"""Ranked cold (extension, insertion) candidates per direction that no neighbour reaches
+(`hybrid_casadi.dexterity_search.solve_circle`'s ``max_cold``; at least 1 in its first sweep)."""
 TASK_VERSION = 1
 """Part of every task's fingerprint: bump it when a task's result would change."""
 
@@ -182,7 +185,7 @@ def _limit_threads() -> None:
 
 
 def circle_task(problem: Problem, target, plane: str, directions: int, model: str,
-                free: Sequence[str]) -> dict:
+                free: Sequence[str], max_cold: int = DEFAULT_MAX_COLD) -> dict:
     """One workspace task (runs in a worker): a whole direction circle. Never raises.
 
     Returns ``{"status": "done", "directions": [...], "seconds", "worker": {"pid",
@@ -199,7 +202,7 @@ def circle_task(problem: Problem, target, plane: str, directions: int, model: st
             _reset_warm_state()
             from .dexterity_search import solve_circle
 
-            entries = solve_circle(problem, target, plane, directions, model, tuple(free))
+            entries = solve_circle(problem, target, plane, directions, model, tuple(free), max_cold=max_cold)
     except Exception as exc:  # noqa: BLE001 - a task reports, the run goes on
         return {"status": "failed", "reason": " ".join(f"{type(exc).__name__}: {exc}".split()),
                 "seconds": time.perf_counter() - t0}
@@ -244,7 +247,7 @@ def _task_key(depth: float, r: float, plane: str) -> str:
 
 def compute(problem: Problem, model: str = "sequential", r_values=None, depths=None, directions: int = 24,
             free: Sequence[str] | str | None = None, engine=None, out=None, force: bool = False,
-            progress: bool = False, planes: Sequence[str] = PLANES) -> dict:
+            progress: bool = False, planes: Sequence[str] = PLANES, max_cold: int = DEFAULT_MAX_COLD) -> dict:
     """The mechanics dexterous workspace (``workspace --model``): met direction arcs against r.
 
     Parameters
@@ -271,6 +274,9 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
     progress : bool
         A progress bar on stderr (when it is a terminal).
     planes : sequence of {"front", "side"}
+    max_cold : int
+        Ranked cold candidates per direction no neighbour reaches (``--max-cold``; each
+        costs one or two cold IK solves, the price of an unmet direction).
 
     Returns
     -------
@@ -304,6 +310,9 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
                            "and a magnet")
     free = parse_free(free)
     directions = int(directions)
+    max_cold = int(max_cold)
+    if not 1 <= max_cold <= 10:
+        raise ProblemError(f"--max-cold: {max_cold}: must be >= 1 and <= 10")
     if not 4 <= directions <= 720:
         raise ProblemError(f"--directions: {directions}: must be >= 4 and <= 720")
     r_values = default_r_values(problem) if r_values is None else np.asarray(r_values, float).ravel()
@@ -324,8 +333,10 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
             for plane in planes:
                 key = _task_key(z, r, plane)
                 fp = fingerprint({"version": TASK_VERSION, "problem": doc, "target": target, "plane": plane,
-                                  "directions": directions, "model": model, "free": list(free)})
-                specs.append((key, fp, (problem, target, plane, directions, model, free), z, float(r), plane))
+                                  "directions": directions, "model": model, "free": list(free)}
+                                 | ({} if max_cold == DEFAULT_MAX_COLD else {"max_cold": max_cold}))
+                specs.append((key, fp, (problem, target, plane, directions, model, free, max_cold), z, float(r),
+                              plane))
     store = TaskStore(out, "workspace") if out is not None else None
     results: dict = {}
     reused = []
@@ -351,6 +362,7 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
         bar.close()
     wall = time.perf_counter() - t0
     doc_out = _document(problem, model, free, depths, directions, specs, results, r_values)
+    doc_out["max_cold"] = max_cold
     solves = sum(len(results[s[0]].get("directions") or []) for s in todo if s[0] in results)
     doc_out["run"] = {**engine.describe(), "tasks": len(specs), "computed": len(todo), "reused": len(reused),
                       "seconds": wall, "solves": solves,

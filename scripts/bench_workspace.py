@@ -1,15 +1,20 @@
 """Benchmark of the mechanics workspace engine: serial loop vs a Dask LocalCluster.
 
-The same workspace (default: the paper's robot, sequential model, 4 r values x K = 6
-directions x 2 planes, 6 collocation intervals to keep it short on a shared machine) is run
-in one process in turn: the serial loop in this process, then a LocalCluster of 1 worker and
-of 2 workers (processes, one thread each, 127.0.0.1). Every engine compiles its NLPs once
-per process, inside the timed run. Reports wall time, IK solves per second, the speed-up
-against serial and the scaling efficiency (speed-up / workers), and checks that every
-engine met the same directions.
+The same workspace (default: problems/dexterity.toml, the paper's robot with every IK input
+free and the exact field, sequential model, 10 collocation intervals, target depth 110 mm,
+2 r values x K = 24 directions x 2 planes) is run in one process in turn: the serial loop in
+this process, then a LocalCluster of 1 worker and of 2 workers (processes, one thread each,
+127.0.0.1). Every engine compiles its NLPs once per process, inside the timed run (the
+serial loop first drops this process's caches so that it builds them too). Reports wall
+time, IK solves per second, the speed-up against serial and the scaling efficiency
+(speed-up / workers), and where a parallel run loses against the ideal: the sum of the task
+times over workers x wall (utilisation), the longest task (a lower bound of the wall time
+whatever the number of workers) and the cluster start; and checks that every engine met the
+same directions. The load average is recorded before and after.
 
-    python scripts/bench_workspace.py [--model sequential] [--nodes 6] [--directions 6]
-        [--r-values 0.01 0.025 0.05 0.07] [--workers 1 2] [--out out/bench_workspace.json]
+    python scripts/bench_workspace.py [--model sequential] [--nodes 10] [--directions 24]
+        [--r-values 0.0229 0.0548] [--depth 0.110] [--workers 1 2] [--no-serial]
+        [--out out/bench_workspace.json]
 """
 
 from __future__ import annotations
@@ -20,16 +25,27 @@ import os
 import time
 from pathlib import Path
 
+ALL_FREE = "tension,rotation,magnet-direction,magnet-position,insertion,extension"
+
+
+def _drop_caches() -> None:
+    from hybrid_casadi import ik, statics
+
+    ik._CACHE.clear()
+    statics._CACHE.clear()
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--problem", default=str(Path(__file__).resolve().parents[1] / "problems" / "paper.toml"))
+    ap.add_argument("--problem", default=str(Path(__file__).resolve().parents[1] / "problems" / "dexterity.toml"))
     ap.add_argument("--model", default="sequential")
-    ap.add_argument("--nodes", type=int, default=6)
-    ap.add_argument("--directions", type=int, default=6)
-    ap.add_argument("--r-values", type=float, nargs="+", default=[0.01, 0.025, 0.05, 0.07])
-    ap.add_argument("--free", default=None)
+    ap.add_argument("--nodes", type=int, default=10)
+    ap.add_argument("--directions", type=int, default=24)
+    ap.add_argument("--r-values", type=float, nargs="+", default=[0.0229, 0.0548])
+    ap.add_argument("--depth", type=float, default=0.110, help="m")
+    ap.add_argument("--free", default=ALL_FREE)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--no-serial", action="store_true", help="skip the serial loop (speed-ups then vs 1 worker)")
     ap.add_argument("--out", default="out/bench_workspace.json")
     args = ap.parse_args()
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -42,12 +58,14 @@ def main() -> None:
     from hybrid_casadi.runs import DaskEngine, SerialEngine
 
     problem = hc.load_problem(args.problem, [f"solver.nodes={args.nodes}"])
-    kw = {"r_values": args.r_values, "directions": args.directions, "free": args.free}
+    kw = {"r_values": args.r_values, "directions": args.directions, "free": args.free, "depths": [args.depth]}
     rows, met = [], {}
-    runs = [("serial", None)] + [(f"dask x{n}", n) for n in args.workers]
+    runs = ([] if args.no_serial else [("serial", None)]) + [(f"dask x{n}", n) for n in args.workers]
+    load_before = os.getloadavg()
     for name, n in runs:
         t0 = time.perf_counter()
         if n is None:
+            _drop_caches()
             doc = mw.compute(problem, args.model, engine=SerialEngine(), **kw)
             startup = 0.0
         else:
@@ -55,27 +73,37 @@ def main() -> None:
                 startup = time.perf_counter() - t0
                 doc = mw.compute(problem, args.model, engine=engine, **kw)
         run = doc["run"]
+        tasks = [p["task"]["seconds"] or 0.0 for p in doc["points"]]
         met[name] = [p["statuses"] for p in doc["points"]]
-        rows.append({"engine": name, "workers": n or 1, "seconds": run["seconds"], "cluster_start_seconds": startup,
+        workers = n or 1
+        rows.append({"engine": name, "workers": workers, "seconds": run["seconds"], "cluster_start_seconds": startup,
                      "solves": run["solves"], "solves_per_second": run["solves_per_second"],
-                     "nlp_builds": run["nlp_builds"]})
-        print(f"{name:10s} {run['seconds']:7.1f} s  {run['solves_per_second']:.3f} solves/s "
-              f"(cluster start {startup:.1f} s, NLP builds per process {run['nlp_builds']})", flush=True)
-    base = rows[0]["seconds"]
+                     "nlp_builds": run["nlp_builds"], "task_seconds": tasks,
+                     "utilisation": sum(tasks) / (workers * run["seconds"]), "longest_task": max(tasks),
+                     "met": sum(len(p["met"]) for p in doc["points"]), "load": os.getloadavg()})
+        print(f"{name:10s} {run['seconds']:7.1f} s  {run['solves_per_second']:.3f} solves/s, "
+              f"met {rows[-1]['met']}/{run['solves']}, utilisation {rows[-1]['utilisation']:.2f}, "
+              f"longest task {max(tasks):.1f} s (cluster start {startup:.1f} s, NLP builds per process "
+              f"{run['nlp_builds']}), load {os.getloadavg()[0]:.1f}", flush=True)
+    base = rows[0]["seconds"] * rows[0]["workers"] if args.no_serial else rows[0]["seconds"]
     for r in rows:
         r["speedup"] = base / r["seconds"]
         r["efficiency"] = r["speedup"] / r["workers"]
-    same = all(v == met["serial"] for v in met.values())
+    first = next(iter(met.values()))
+    same = all(v == first for v in met.values())
     out = {"problem": args.problem, "model": args.model, "nodes": args.nodes, "directions": args.directions,
-           "r_values": args.r_values, "free": args.free, "cpus": os.cpu_count(), "same_statuses": same,
-           "rows": rows, "units": {"seconds": "s", "solves_per_second": "1/s"}}
+           "r_values": args.r_values, "depth": args.depth, "free": args.free, "cpus": os.cpu_count(),
+           "same_statuses": same, "load_before": load_before, "load_after": os.getloadavg(), "rows": rows,
+           "units": {"seconds": "s", "solves_per_second": "1/s", "depth": "m", "r_values": "m"}}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
-    print("\n| engine | workers | wall s | IK solves/s | speed-up | efficiency |\n|---|---|---|---|---|---|")
+    print("\n| engine | workers | wall s | IK solves/s | speed-up | efficiency | utilisation | longest task s |\n"
+          "|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['engine']} | {r['workers']} | {r['seconds']:.1f} | {r['solves_per_second']:.3f} | "
-              f"{r['speedup']:.2f} | {r['efficiency']:.2f} |")
-    print(f"\nsame met directions on every engine: {same}; {os.cpu_count()} CPUs (shared)")
+              f"{r['speedup']:.2f} | {r['efficiency']:.2f} | {r['utilisation']:.2f} | {r['longest_task']:.1f} |")
+    print(f"\nsame met directions on every engine: {same}; {os.cpu_count()} CPUs; load average "
+          f"{load_before[0]:.1f} before, {os.getloadavg()[0]:.1f} after")
 
 
 if __name__ == "__main__":

@@ -18,7 +18,8 @@ EXAMPLES = [
     "--workers 2 --out out/ws",
 ]
 
-MECH_OPTIONS = ("r_values", "depth", "depths", "directions", "free", "scheduler", "workers", "out", "force")
+MECH_OPTIONS = ("r_values", "depth", "depths", "directions", "free", "max_cold", "scheduler", "workers", "out",
+                "force")
 
 
 def _count(text: str) -> int:
@@ -43,6 +44,9 @@ def register(sub) -> None:
     w.add_argument("--directions", type=_count, default=None, metavar="K", help="directions per circle (24)")
     w.add_argument("--free", default=None, metavar="NAMES",
                    help="free IK inputs, comma-separated (default tension,rotation,magnet-direction)")
+    w.add_argument("--max-cold", dest="max_cold", type=_count, default=None, metavar="N",
+                   help="ranked cold starts per direction that no neighbour reaches (2; fewer: unmet "
+                        "directions cost less)")
     w.add_argument("--scheduler", default=None, metavar="ADDRESS|local",
                    help="Dask: 'local' (a LocalCluster on 127.0.0.1) or tcp://HOST:PORT")
     w.add_argument("--workers", type=_count, default=None, metavar="N",
@@ -92,7 +96,8 @@ def _run_mechanics(problem, args) -> int:
     with engine:
         doc = mw.compute(problem, args.model, r_values=args.r_values, depths=depths,
                          directions=args.directions or 24, free=free, engine=engine,
-                         out=args.out or "out/workspace", force=args.force, progress=True)
+                         out=args.out or "out/workspace", force=args.force, progress=True,
+                         max_cold=mw.DEFAULT_MAX_COLD if args.max_cold is None else args.max_cold)
     if args.json:
         print(dumps(doc))
     else:
