@@ -50,6 +50,7 @@ TASK_VERSION = 1
 """Part of every task's fingerprint: bump it when a task's result would change."""
 
 UNITS = {"r": "m", "depth": "m", "angle": "rad", "met": "rad", "largest_arc": "rad",
+         "geometric_met": "rad", "geometric_fold_met": "rad",
          "met_measure": "rad", "closed_form_range": "rad", "seconds": "s",
          "position_error": "m", "direction_error": "rad"}
 
@@ -211,6 +212,32 @@ def circle_task(problem: Problem, target, plane: str, directions: int, model: st
             "worker": {"pid": os.getpid(), "nlp_builds": after - before, "nlp_cached": after}}
 
 
+def geometric_circle(problem: Problem, target, plane: str, directions: int,
+                     free: Sequence[str]) -> tuple[list[bool], list[bool]]:
+    """Which directions of a circle the straight-chain geometry reaches (a cheap reference).
+
+    For each direction v and extension n (within the ``[ik]`` bounds when ``extension`` is
+    free, else the file's count), `hybrid_casadi.ik.rank_extensions` puts the tube tip at
+    p - n d v and asks whether the constant-curvature tube (curvature up to the one of
+    ``ik.max_tension``, paper section III-B) reaches it, with the insertion within its
+    bounds when ``insertion`` is free, else none. Returns two lists of flags: reached within
+    0.1 mm, and reached with a fold (angle between the tube's tip tangent and v) of at most
+    `hybrid_casadi.ik.FOLD_MAX` (84 deg, about the largest the mechanics holds at the tube end).
+    The mechanics can do better (its chain bends, its tube is not a constant-curvature arc)
+    or worse (field too weak, saddle equilibria, magnet clearance); see docs/workspace.md.
+    """
+    from . import ik
+
+    f = ik.parse_free(tuple(free))
+    reach, folded = [], []
+    for a in circle_angles(directions):
+        cands = ik.rank_extensions(problem, target, plane_direction(plane, a), f)
+        ok = [c for c in cands if c["residual"] < 1e-4]
+        reach.append(bool(ok))
+        folded.append(any(c["fold"] <= ik.FOLD_MAX for c in ok))
+    return reach, folded
+
+
 # ---------------------------------------------------------------------- arcs
 def arcs(met: Sequence[bool]) -> tuple[float, float]:
     """(largest_arc, met_measure) in rad of K equally spaced directions flagged `met`.
@@ -284,7 +311,9 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
         The ``workspace.json`` object: ``model``, ``free``, ``depth`` (m; the first depth),
         ``depths`` (m), ``directions`` (K), ``points`` (per depth, r and plane: ``r``,
         ``depth`` m, ``plane``, ``met`` (angles of the met directions, rad), ``largest_arc``,
-        ``met_measure``, ``closed_form_range`` (rad), ``statuses``, ``task``), ``closed_form``
+        ``met_measure``, ``closed_form_range`` (rad), ``geometric_met`` and
+        ``geometric_fold_met`` (rad: the directions the straight-chain geometry reaches,
+        `geometric_circle`; mechanics models only), ``statuses``, ``task``), ``closed_form``
         (``r`` m, ``alpha_M``, ``beta_M`` rad on a fine grid), ``run`` (engine, tasks
         computed and reused, wall ``seconds``, ``solves``, ``solves_per_second``), ``units``.
 
@@ -435,17 +464,26 @@ def _document(problem, model, free, depths, directions, specs, results, r_values
     for i, r in enumerate(r_values):
         cf_range[("front", float(r))] = float(beta[i])
         cf_range[("side", float(r))] = float(alpha[i])
+    geo = {}
+    if model in MECH_MODELS:
+        for _key, _fp, args, z, r, plane in specs:
+            geo[(z, r, plane)] = geometric_circle(problem, args[1], plane, directions, free)
     points = []
     for key, _fp, _args, z, r, plane in specs:
+        geo.setdefault((z, r, plane), ([False] * directions, [False] * directions))
         res = results.get(key) or {"status": "failed", "reason": "no result"}
         entries = res.get("directions") or []
         met_flags = [e["status"] == "solved" for e in entries]
         largest, measure = arcs(met_flags) if entries else (None, None)
+        angles = circle_angles(directions)
+        reach, folded = geo[(z, r, plane)]
         points.append({
             "r": r, "depth": z, "plane": plane,
             "met": [e["angle"] for e in entries if e["status"] == "solved"],
             "largest_arc": largest, "met_measure": measure,
             "closed_form_range": cf_range[(plane, r)],
+            "geometric_met": [float(a) for a, ok in zip(angles, reach, strict=True) if ok],
+            "geometric_fold_met": [float(a) for a, ok in zip(angles, folded, strict=True) if ok],
             "statuses": [e["status"] for e in entries],
             "task": {"key": key, "status": res.get("status"), "reason": res.get("reason"),
                      "seconds": res.get("seconds")},
@@ -464,7 +502,7 @@ def _document(problem, model, free, depths, directions, specs, results, r_values
 
 
 CSV_COLUMNS = ("depth", "r", "plane", "directions", "met_count", "largest_arc", "met_measure",
-               "closed_form_range", "task_status")
+               "closed_form_range", "task_status", "geometric_count", "geometric_fold_count")
 
 
 def write_outputs(out: Path, doc: dict) -> None:
@@ -476,11 +514,12 @@ def write_outputs(out: Path, doc: dict) -> None:
     for p in doc["points"]:
         w.writerow([csv_cell(p["depth"]), csv_cell(p["r"]), p["plane"], doc["directions"], len(p["met"]),
                     csv_cell(p["largest_arc"]), csv_cell(p["met_measure"]), csv_cell(p["closed_form_range"]),
-                    p["task"]["status"]])
+                    p["task"]["status"], len(p.get("geometric_met", [])), len(p.get("geometric_fold_met", []))])
     write_atomic(out / "workspace.csv", buf.getvalue())
     write_json(out / "workspace.units.json", {"depth": "m", "r": "m", "directions": "1", "met_count": "1",
                                               "largest_arc": "rad", "met_measure": "rad",
-                                              "closed_form_range": "rad", "task_status": ""})
+                                              "closed_form_range": "rad", "task_status": "",
+                                              "geometric_count": "1", "geometric_fold_count": "1"})
 
 
 # ---------------------------------------------------------------------- figure

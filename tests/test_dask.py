@@ -106,6 +106,23 @@ def test_longest_first_order(tmp_path):
     assert [s[0] for s in mw.longest_first(specs, p, store)] == ["t2", "t1", "t3", "t0"]  # t2 ties t1, outside
 
 
+def test_geometric_circle_against_a_hand_built_reach():
+    """On the axis below the straight tube's tip (r = 0, z = L + insertion - 2 d for a
+    2-ball chain): +z is reached (straight tube, 2 balls ahead, insertion free); -z too, by
+    a straight tube inserted further, but only with the chain folded back 180 deg at the tip:
+    not within the fold limit. Without insertion a target 6 balls beyond the straight
+    tube's tip is reached along +z (at most 10 balls), with at most 2 balls it is not."""
+    p = hc.load_problem(PROBLEMS / "dexterity.toml")
+    L, d = p.tube.length, p.chain.ball_diameter
+    allfree = ("tension", "rotation", "magnet-direction", "magnet-position", "insertion", "extension")
+    reach, folded = mw.geometric_circle(p, [0.0, 0.0, L + 0.01 + 2 * d], "side", 4, allfree)
+    assert reach[0] and folded[0] and reach[2] and not folded[2]  # angle 0: v = +z; 180 deg: v = -z
+    noins = tuple(n for n in allfree if n != "insertion")
+    assert mw.geometric_circle(p, [0.0, 0.0, L + 6 * d], "side", 4, noins)[0][0]
+    two = hc.load_problem(PROBLEMS / "dexterity.toml", ["ik.extended_balls_max=2"])
+    assert not mw.geometric_circle(two, [0.0, 0.0, L + 6 * d], "side", 4, noins)[0][0]
+
+
 # ---------------------------------------------------------------------- same results
 def test_workspace_on_cluster_matches_serial(cluster, tmp_path):
     """3 r x 8 directions x 2 planes (closed-form circles: exact, so 'identical' is exact)."""
@@ -201,10 +218,11 @@ def test_closed_form_workspace_cli_unchanged_and_mech_options_need_model():
 # ---------------------------------------------------------------------- mechanics on the cluster
 @pytest.mark.slow
 def test_mechanics_workspace_on_cluster_matches_serial_and_builds_once(cluster, tmp_path):
-    """Sequential IK circles (6 nodes, K = 4, one r, both planes): the same statuses and
-    errors on the cluster as serially; each worker compiles its NLPs only once."""
+    """Sequential IK circles (6 nodes, K = 4, one r, both planes, one ranked cold start per
+    direction): the same statuses and errors on the cluster as serially; each worker
+    compiles its NLPs only once."""
     p = hc.load_problem(PAPER, ["solver.nodes=6"])
-    kw = {"r_values": [0.025], "directions": 4}
+    kw = {"r_values": [0.025], "directions": 4, "max_cold": 1}
     serial = mw.compute(p, "sequential", engine=SerialEngine(), **kw)
     dask = mw.compute(p, "sequential", engine=cluster, out=tmp_path, **kw)
     _same_points(serial, dask)
