@@ -274,7 +274,8 @@ def _task_key(depth: float, r: float, plane: str) -> str:
 
 def compute(problem: Problem, model: str = "sequential", r_values=None, depths=None, directions: int = 24,
             free: Sequence[str] | str | None = None, engine=None, out=None, force: bool = False,
-            progress: bool = False, planes: Sequence[str] = PLANES, max_cold: int = DEFAULT_MAX_COLD) -> dict:
+            progress: bool = False, planes: Sequence[str] = PLANES, max_cold: int = DEFAULT_MAX_COLD,
+            stored_only: bool = False) -> dict:
     """The mechanics dexterous workspace (``workspace --model``): met direction arcs against r.
 
     Parameters
@@ -304,6 +305,9 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
     max_cold : int
         Ranked cold candidates per direction no neighbour reaches (``--max-cold``; each
         costs one or two cold IK solves, the price of an unmet direction).
+    stored_only : bool
+        Compute nothing: report the circles already in ``out`` (``--stored-only``; e.g. of a
+        run still going on in another process), the others with task status ``"not run"``.
 
     Returns
     -------
@@ -376,6 +380,10 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
                 results[key] = res
                 reused.append(key)
     todo = longest_first([s for s in specs if s[0] not in results], problem, store)
+    if stored_only:  # report what a (running or interrupted) run has finished, compute nothing
+        for s in todo:
+            results[s[0]] = {"status": "not run", "reason": "not in the run directory yet"}
+        todo = []
     engine = engine or SerialEngine()
     fps = {s[0]: s[1] for s in specs}
     t0 = time.perf_counter()
@@ -397,11 +405,12 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
                       "seconds": wall, "solves": solves,
                       "solves_per_second": solves / wall if wall > 0 and solves else None,
                       "nlp_builds": {str(p): n for p, n in _builds(results, todo).items()}}
-    if store is not None:
+    if store is not None and not stored_only:  # a report of a running run leaves its manifest alone
         store.write_manifest({s[0]: {"fingerprint": s[1], "status": results.get(s[0], {}).get("status"),
                                      "file": f"tasks/{s[0]}.json"} for s in specs},
                              model=model, free=list(free), directions=directions, depths=depths,
                              r=[float(r) for r in r_values], run=doc_out["run"])
+    if store is not None:
         write_outputs(Path(out), doc_out)
     return doc_out
 

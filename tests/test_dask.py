@@ -181,6 +181,9 @@ def test_resume_recomputes_nothing_finished(cluster, tmp_path):
     _same_points(first, second)
     # one task lost, one task's inputs changed (another problem): exactly those rerun
     files[0].unlink()
+    partial = mw.compute(p, "closed-form", R_SMALL, directions=8, out=tmp_path, stored_only=True)
+    assert partial["run"]["computed"] == 0 and not (tmp_path / "tasks" / files[0].name).exists()
+    assert [q["task"]["status"] for q in partial["points"]].count("not run") == 1
     third = mw.compute(p, "closed-form", R_SMALL, directions=8, engine=SerialEngine(), out=tmp_path)
     assert third["run"]["computed"] == 1
     moved = hc.load_problem(PAPER, ["chain.extended_balls=5"])

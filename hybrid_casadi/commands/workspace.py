@@ -19,7 +19,7 @@ EXAMPLES = [
 ]
 
 MECH_OPTIONS = ("r_values", "depth", "depths", "directions", "free", "max_cold", "scheduler", "workers", "out",
-                "force")
+                "force", "stored_only")
 
 
 def _count(text: str) -> int:
@@ -53,6 +53,8 @@ def register(sub) -> None:
                    help="worker processes of a local cluster (> 1 implies --scheduler local)")
     w.add_argument("--out", default=None, metavar="DIR", help="run directory (default out/workspace)")
     w.add_argument("--force", action="store_true", help="recompute finished circles")
+    w.add_argument("--stored-only", dest="stored_only", action="store_true",
+                   help="compute nothing: report (and plot) the circles already in --out")
 
 
 def run(args) -> int:
@@ -97,7 +99,8 @@ def _run_mechanics(problem, args) -> int:
         doc = mw.compute(problem, args.model, r_values=args.r_values, depths=depths,
                          directions=args.directions or 24, free=free, engine=engine,
                          out=args.out or "out/workspace", force=args.force, progress=True,
-                         max_cold=mw.DEFAULT_MAX_COLD if args.max_cold is None else args.max_cold)
+                         max_cold=mw.DEFAULT_MAX_COLD if args.max_cold is None else args.max_cold,
+                         stored_only=args.stored_only)
     if args.json:
         print(dumps(doc))
     else:
@@ -124,7 +127,8 @@ def summary(doc: dict, out: str) -> str:
         lines.append(f"{1e3 * p['depth']:9.2f} {1e3 * p['r']:7.2f} {p['plane']:>5} "
                      f"{len(p['met']):>2}/{doc['directions']:<2} {la:>11} {me:>8} "
                      f"{p['closed_form_range'] * deg:11.0f}"
-                     + ("" if p["task"]["status"] == "done" else f"  task failed: {p['task']['reason']}"))
+                     + ("" if p["task"]["status"] == "done"
+                        else f"  task {p['task']['status']}: {p['task']['reason']}"))
     run = doc["run"]
     sps = run["solves_per_second"]
     lines.append(f"{run['tasks']} circles ({run['computed']} computed, {run['reused']} reused) on "
