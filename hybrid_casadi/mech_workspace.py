@@ -535,7 +535,9 @@ def write_outputs(out: Path, doc: dict) -> None:
 def plot(doc: dict, path, title: str | None = None) -> None:
     """Fig. 3(c) with the mechanics: the closed form's alpha_M(r) (side) and beta_M(r)
     (front) as lines, the mechanics' largest arc (filled) and met measure (open markers)
-    per r; one panel per plane, the dexterous band d_c < r < r_d - d_c shaded. mm and deg."""
+    per r, and the measure the straight-chain geometry reaches (`geometric_circle`, grey
+    triangles: all, and within the fold limit); one panel per plane, the dexterous band
+    d_c < r < r_d - d_c shaded. mm and deg."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -557,6 +559,12 @@ def plot(doc: dict, path, title: str | None = None) -> None:
             tag = f" (z = {1e3 * z:.1f} mm)" if len(doc["depths"]) > 1 else ""
             ax.plot(r, np.degrees(la), "o-", color=f"C{j}", label=f"{doc['model']}: largest arc{tag}")
             ax.plot(r, np.degrees(me), "s--", mfc="none", color=f"C{j}", label=f"{doc['model']}: met measure{tag}")
+            if pts and "geometric_met" in pts[0]:
+                step = 360.0 / doc["directions"]
+                ax.plot(r, [step * len(p["geometric_met"]) for p in pts], "^:", color="0.55", mfc="none",
+                        label=f"straight-chain geometry{tag}")
+                ax.plot(r, [step * len(p["geometric_fold_met"]) for p in pts], "v:", color="0.35", mfc="none",
+                        label=f"geometry, fold <= 84 deg{tag}")
         ax.set_xlabel("r, distance from the tube axis (mm)")
         ax.set_title(f"{plane} view ({'z-x' if plane == 'side' else 'x-y'} plane)")
         ax.set_yticks([0, 90, 180, 270, 360])
