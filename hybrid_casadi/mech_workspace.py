@@ -545,7 +545,7 @@ def plot(doc: dict, path, title: str | None = None) -> None:
 
     cf = doc["closed_form"]
     g = np.asarray(cf["r"]) * 1e3
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.2), sharey=True)
     for ax, plane, key, sym in ((axes[0], "side", "alpha_M", "alpha_M"), (axes[1], "front", "beta_M", "beta_M")):
         lo, hi = cf["dexterous_band"]
         if hi > lo:
@@ -570,7 +570,7 @@ def plot(doc: dict, path, title: str | None = None) -> None:
         ax.set_yticks([0, 90, 180, 270, 360])
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("approach-angle range (deg)")
-    axes[1].legend(fontsize=7, loc="upper right")
+    axes[1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.suptitle(title or (f"Dexterous workspace: closed form vs {doc['model']} model, K = {doc['directions']}, "
                            f"free: {', '.join(doc['free'])}"), fontsize=9)
     fig.tight_layout()
