@@ -18,7 +18,7 @@ Per point and plane (each direction stands for an arc of 2 pi / K):
 * ``closed_form_range`` (rad): the closed form's beta_M(r) (front) or alpha_M(r) (side).
 
 One task is one (depth, r, plane) circle, solved as a continuation (each direction warm-
-started from its neighbour) by `circle_solver`; tasks run on an engine of
+started from its neighbour) by `hybrid_casadi.dexterity_search.solve_circle`; tasks run on an engine of
 `hybrid_casadi.runs` (serial or Dask) and each result is stored as it arrives, so a rerun
 resumes.
 """
@@ -30,7 +30,7 @@ import io
 import math
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -43,10 +43,14 @@ PLANES = ("front", "side")
 FREE_NAMES = ("tension", "rotation", "magnet-direction", "magnet-position", "insertion", "extension")
 DEFAULT_FREE = ("tension", "rotation", "magnet-direction")
 MECH_MODELS = ("sequential", "coupled")
+DEFAULT_MAX_COLD = 2
+"""Ranked cold (extension, insertion) candidates per direction that no neighbour reaches
+(`hybrid_casadi.dexterity_search.solve_circle`'s ``max_cold``; at least 1 in its first sweep)."""
 TASK_VERSION = 1
 """Part of every task's fingerprint: bump it when a task's result would change."""
 
 UNITS = {"r": "m", "depth": "m", "angle": "rad", "met": "rad", "largest_arc": "rad",
+         "geometric_met": "rad", "geometric_fold_met": "rad",
          "met_measure": "rad", "closed_form_range": "rad", "seconds": "s",
          "position_error": "m", "direction_error": "rad"}
 
@@ -134,34 +138,6 @@ def _entry(plane: str, angle: float, v, r: dict, problem: Problem) -> dict:
     }
 
 
-def fallback_solve_circle(problem: Problem, target, plane: str, directions: int, model: str,
-                          free: Sequence[str], starts: int = 1) -> list[dict]:
-    """One circle of approach directions with today's IK (`hybrid_casadi.ik.ik_result`).
-
-    Direction k is warm-started from direction k - 1 (the first one cold); each direction
-    tries the warm start, then ``starts`` cold starts. Free inputs: tension, rotation and
-    magnet direction always, ``magnet-position`` (``place_magnet``) optionally; insertion
-    and extension need the dexterity search (`circle_solver`). Returns one
-    ``dexterity.json`` "directions" entry per direction (insertion 0 m, the file's
-    extended balls, family None).
-    """
-    from .ik import ik_result
-
-    missing = [n for n in DEFAULT_FREE if n not in free]
-    extra = [n for n in free if n in ("insertion", "extension")]
-    if missing or extra:
-        raise ProblemError(f"--free: {','.join(missing + extra)}: this installation's IK frees exactly "
-                           "tension, rotation, magnet-direction (and optionally magnet-position); "
-                           "insertion and extension need hybrid_casadi.dexterity_search")
-    place = "magnet-position" in free
-    out = []
-    for k, a in enumerate(circle_angles(directions)):
-        v = plane_direction(plane, a)
-        r = ik_result(problem, target, v, model=model, place_magnet=place, warm=k > 0, max_starts=starts)
-        out.append(_entry(plane, a, v, r, problem))
-    return out
-
-
 def closed_form_circle(problem: Problem, target, plane: str, directions: int, model: str = "closed-form",
                        free: Sequence[str] = DEFAULT_FREE) -> list[dict]:
     """The circle with the closed form's geometric IK (section III-B, no paper bound):
@@ -177,19 +153,6 @@ def closed_form_circle(problem: Problem, target, plane: str, directions: int, mo
             r = dict(r, status="unreachable", reason="degenerate: s* = 0 (no chain extended)")
         out.append(_entry(plane, a, v, r, problem))
     return out
-
-
-def circle_solver() -> Callable[..., list[dict]]:
-    """The per-task circle solver of the mechanics models (the one place to switch it).
-
-    `hybrid_casadi.dexterity_search.solve_circle` (insertion, extension, systematic starts,
-    families) when it is installed, else `fallback_solve_circle`.
-    """
-    try:
-        from .dexterity_search import solve_circle  # type: ignore[import-not-found]
-    except ImportError:
-        return fallback_solve_circle
-    return solve_circle
 
 
 def _reset_warm_state() -> None:
@@ -223,7 +186,7 @@ def _limit_threads() -> None:
 
 
 def circle_task(problem: Problem, target, plane: str, directions: int, model: str,
-                free: Sequence[str]) -> dict:
+                free: Sequence[str], max_cold: int = DEFAULT_MAX_COLD) -> dict:
     """One workspace task (runs in a worker): a whole direction circle. Never raises.
 
     Returns ``{"status": "done", "directions": [...], "seconds", "worker": {"pid",
@@ -238,13 +201,41 @@ def circle_task(problem: Problem, target, plane: str, directions: int, model: st
             entries = closed_form_circle(problem, target, plane, directions)
         else:
             _reset_warm_state()
-            entries = circle_solver()(problem, target, plane, directions, model, tuple(free))
+            from .dexterity_search import solve_circle
+
+            entries = solve_circle(problem, target, plane, directions, model, tuple(free), max_cold=max_cold)
     except Exception as exc:  # noqa: BLE001 - a task reports, the run goes on
         return {"status": "failed", "reason": " ".join(f"{type(exc).__name__}: {exc}".split()),
                 "seconds": time.perf_counter() - t0}
     after = _nlp_count()
     return {"status": "done", "directions": entries, "seconds": time.perf_counter() - t0,
             "worker": {"pid": os.getpid(), "nlp_builds": after - before, "nlp_cached": after}}
+
+
+def geometric_circle(problem: Problem, target, plane: str, directions: int,
+                     free: Sequence[str]) -> tuple[list[bool], list[bool]]:
+    """Which directions of a circle the straight-chain geometry reaches (a cheap reference).
+
+    For each direction v and extension n (within the ``[ik]`` bounds when ``extension`` is
+    free, else the file's count), `hybrid_casadi.ik.rank_extensions` puts the tube tip at
+    p - n d v and asks whether the constant-curvature tube (curvature up to the one of
+    ``ik.max_tension``, paper section III-B) reaches it, with the insertion within its
+    bounds when ``insertion`` is free, else none. Returns two lists of flags: reached within
+    0.1 mm, and reached with a fold (angle between the tube's tip tangent and v) of at most
+    `hybrid_casadi.ik.FOLD_MAX` (84 deg, about the largest the mechanics holds at the tube end).
+    The mechanics can do better (its chain bends, its tube is not a constant-curvature arc)
+    or worse (field too weak, saddle equilibria, magnet clearance); see docs/workspace.md.
+    """
+    from . import ik
+
+    f = ik.parse_free(tuple(free))
+    reach, folded = [], []
+    for a in circle_angles(directions):
+        cands = ik.rank_extensions(problem, target, plane_direction(plane, a), f)
+        ok = [c for c in cands if c["residual"] < 1e-4]
+        reach.append(bool(ok))
+        folded.append(any(c["fold"] <= ik.FOLD_MAX for c in ok))
+    return reach, folded
 
 
 # ---------------------------------------------------------------------- arcs
@@ -283,7 +274,8 @@ def _task_key(depth: float, r: float, plane: str) -> str:
 
 def compute(problem: Problem, model: str = "sequential", r_values=None, depths=None, directions: int = 24,
             free: Sequence[str] | str | None = None, engine=None, out=None, force: bool = False,
-            progress: bool = False, planes: Sequence[str] = PLANES) -> dict:
+            progress: bool = False, planes: Sequence[str] = PLANES, max_cold: int = DEFAULT_MAX_COLD,
+            stored_only: bool = False) -> dict:
     """The mechanics dexterous workspace (``workspace --model``): met direction arcs against r.
 
     Parameters
@@ -310,6 +302,12 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
     progress : bool
         A progress bar on stderr (when it is a terminal).
     planes : sequence of {"front", "side"}
+    max_cold : int
+        Ranked cold candidates per direction no neighbour reaches (``--max-cold``; each
+        costs one or two cold IK solves, the price of an unmet direction).
+    stored_only : bool
+        Compute nothing: report the circles already in ``out`` (``--stored-only``; e.g. of a
+        run still going on in another process), the others with task status ``"not run"``.
 
     Returns
     -------
@@ -317,7 +315,9 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
         The ``workspace.json`` object: ``model``, ``free``, ``depth`` (m; the first depth),
         ``depths`` (m), ``directions`` (K), ``points`` (per depth, r and plane: ``r``,
         ``depth`` m, ``plane``, ``met`` (angles of the met directions, rad), ``largest_arc``,
-        ``met_measure``, ``closed_form_range`` (rad), ``statuses``, ``task``), ``closed_form``
+        ``met_measure``, ``closed_form_range`` (rad), ``geometric_met`` and
+        ``geometric_fold_met`` (rad: the directions the straight-chain geometry reaches,
+        `geometric_circle`; mechanics models only), ``statuses``, ``task``), ``closed_form``
         (``r`` m, ``alpha_M``, ``beta_M`` rad on a fine grid), ``run`` (engine, tasks
         computed and reused, wall ``seconds``, ``solves``, ``solves_per_second``), ``units``.
 
@@ -343,6 +343,9 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
                            "and a magnet")
     free = parse_free(free)
     directions = int(directions)
+    max_cold = int(max_cold)
+    if not 1 <= max_cold <= 10:
+        raise ProblemError(f"--max-cold: {max_cold}: must be >= 1 and <= 10")
     if not 4 <= directions <= 720:
         raise ProblemError(f"--directions: {directions}: must be >= 4 and <= 720")
     r_values = default_r_values(problem) if r_values is None else np.asarray(r_values, float).ravel()
@@ -363,8 +366,10 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
             for plane in planes:
                 key = _task_key(z, r, plane)
                 fp = fingerprint({"version": TASK_VERSION, "problem": doc, "target": target, "plane": plane,
-                                  "directions": directions, "model": model, "free": list(free)})
-                specs.append((key, fp, (problem, target, plane, directions, model, free), z, float(r), plane))
+                                  "directions": directions, "model": model, "free": list(free)}
+                                 | ({} if max_cold == DEFAULT_MAX_COLD else {"max_cold": max_cold}))
+                specs.append((key, fp, (problem, target, plane, directions, model, free, max_cold), z, float(r),
+                              plane))
     store = TaskStore(out, "workspace") if out is not None else None
     results: dict = {}
     reused = []
@@ -374,7 +379,11 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
             if res is not None:
                 results[key] = res
                 reused.append(key)
-    todo = [s for s in specs if s[0] not in results]
+    todo = longest_first([s for s in specs if s[0] not in results], problem, store)
+    if stored_only:  # report what a (running or interrupted) run has finished, compute nothing
+        for s in todo:
+            results[s[0]] = {"status": "not run", "reason": "not in the run directory yet"}
+        todo = []
     engine = engine or SerialEngine()
     fps = {s[0]: s[1] for s in specs}
     t0 = time.perf_counter()
@@ -390,18 +399,53 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
         bar.close()
     wall = time.perf_counter() - t0
     doc_out = _document(problem, model, free, depths, directions, specs, results, r_values)
+    doc_out["max_cold"] = max_cold
     solves = sum(len(results[s[0]].get("directions") or []) for s in todo if s[0] in results)
     doc_out["run"] = {**engine.describe(), "tasks": len(specs), "computed": len(todo), "reused": len(reused),
                       "seconds": wall, "solves": solves,
                       "solves_per_second": solves / wall if wall > 0 and solves else None,
                       "nlp_builds": {str(p): n for p, n in _builds(results, todo).items()}}
-    if store is not None:
+    if store is not None and not stored_only:  # a report of a running run leaves its manifest alone
         store.write_manifest({s[0]: {"fingerprint": s[1], "status": results.get(s[0], {}).get("status"),
                                      "file": f"tasks/{s[0]}.json"} for s in specs},
                              model=model, free=list(free), directions=directions, depths=depths,
                              r=[float(r) for r in r_values], run=doc_out["run"])
+    if store is not None:
         write_outputs(Path(out), doc_out)
     return doc_out
+
+
+def longest_first(specs: list, problem: Problem, store=None) -> list:
+    """The tasks in decreasing order of their expected cost (longest-processing-time first,
+    the classic list-scheduling rule: with K tasks of very unequal length on W workers the
+    run ends at most (4/3 - 1/(3W)) times the best possible instead of up to twice).
+
+    The cost of a circle is its ``seconds`` from an earlier run in the same store, when
+    there is one (any inputs; a circle never timed counts as the longest timed one); among
+    equal costs circles whose r lies outside the closed form's dexterous band come first:
+    their unmet directions each cost cold starts, while a met circle is mostly cheap warm
+    continuation steps. Ties keep the given order. The result of
+    a task does not depend on the order (each circle starts from cold, `_reset_warm_state`).
+    """
+    lo, hi = None, None
+    try:
+        from .closedform import workspace_result
+
+        lo, hi = workspace_result(problem, points=3)["dexterous_band"]
+    except Exception:  # noqa: BLE001 - only an ordering hint
+        pass
+
+    prev = {s[0]: store.previous_seconds(s[0]) for s in specs} if store is not None else {}
+    known = [t for t in prev.values() if t is not None]
+    unknown = max(known) if known else 0.0  # a circle never timed may be long: early
+
+    def cost(item):
+        i, spec = item
+        seconds = prev.get(spec[0])
+        outside = lo is not None and not lo < spec[4] < hi
+        return (-(unknown if seconds is None else seconds), 0 if outside else 1, i)
+
+    return [s for _, s in sorted(enumerate(specs), key=cost)]
 
 
 def _builds(results: dict, todo) -> dict:
@@ -429,17 +473,26 @@ def _document(problem, model, free, depths, directions, specs, results, r_values
     for i, r in enumerate(r_values):
         cf_range[("front", float(r))] = float(beta[i])
         cf_range[("side", float(r))] = float(alpha[i])
+    geo = {}
+    if model in MECH_MODELS:
+        for _key, _fp, args, z, r, plane in specs:
+            geo[(z, r, plane)] = geometric_circle(problem, args[1], plane, directions, free)
     points = []
     for key, _fp, _args, z, r, plane in specs:
+        geo.setdefault((z, r, plane), ([False] * directions, [False] * directions))
         res = results.get(key) or {"status": "failed", "reason": "no result"}
         entries = res.get("directions") or []
         met_flags = [e["status"] == "solved" for e in entries]
         largest, measure = arcs(met_flags) if entries else (None, None)
+        angles = circle_angles(directions)
+        reach, folded = geo[(z, r, plane)]
         points.append({
             "r": r, "depth": z, "plane": plane,
             "met": [e["angle"] for e in entries if e["status"] == "solved"],
             "largest_arc": largest, "met_measure": measure,
             "closed_form_range": cf_range[(plane, r)],
+            "geometric_met": [float(a) for a, ok in zip(angles, reach, strict=True) if ok],
+            "geometric_fold_met": [float(a) for a, ok in zip(angles, folded, strict=True) if ok],
             "statuses": [e["status"] for e in entries],
             "task": {"key": key, "status": res.get("status"), "reason": res.get("reason"),
                      "seconds": res.get("seconds")},
@@ -458,7 +511,7 @@ def _document(problem, model, free, depths, directions, specs, results, r_values
 
 
 CSV_COLUMNS = ("depth", "r", "plane", "directions", "met_count", "largest_arc", "met_measure",
-               "closed_form_range", "task_status")
+               "closed_form_range", "task_status", "geometric_count", "geometric_fold_count")
 
 
 def write_outputs(out: Path, doc: dict) -> None:
@@ -470,18 +523,21 @@ def write_outputs(out: Path, doc: dict) -> None:
     for p in doc["points"]:
         w.writerow([csv_cell(p["depth"]), csv_cell(p["r"]), p["plane"], doc["directions"], len(p["met"]),
                     csv_cell(p["largest_arc"]), csv_cell(p["met_measure"]), csv_cell(p["closed_form_range"]),
-                    p["task"]["status"]])
+                    p["task"]["status"], len(p.get("geometric_met", [])), len(p.get("geometric_fold_met", []))])
     write_atomic(out / "workspace.csv", buf.getvalue())
     write_json(out / "workspace.units.json", {"depth": "m", "r": "m", "directions": "1", "met_count": "1",
                                               "largest_arc": "rad", "met_measure": "rad",
-                                              "closed_form_range": "rad", "task_status": ""})
+                                              "closed_form_range": "rad", "task_status": "",
+                                              "geometric_count": "1", "geometric_fold_count": "1"})
 
 
 # ---------------------------------------------------------------------- figure
 def plot(doc: dict, path, title: str | None = None) -> None:
     """Fig. 3(c) with the mechanics: the closed form's alpha_M(r) (side) and beta_M(r)
     (front) as lines, the mechanics' largest arc (filled) and met measure (open markers)
-    per r; one panel per plane, the dexterous band d_c < r < r_d - d_c shaded. mm and deg."""
+    per r, and the measure the straight-chain geometry reaches (`geometric_circle`, grey
+    triangles: all, and within the fold limit); one panel per plane, the dexterous band
+    d_c < r < r_d - d_c shaded. mm and deg."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -489,7 +545,7 @@ def plot(doc: dict, path, title: str | None = None) -> None:
 
     cf = doc["closed_form"]
     g = np.asarray(cf["r"]) * 1e3
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.2), sharey=True)
     for ax, plane, key, sym in ((axes[0], "side", "alpha_M", "alpha_M"), (axes[1], "front", "beta_M", "beta_M")):
         lo, hi = cf["dexterous_band"]
         if hi > lo:
@@ -503,12 +559,18 @@ def plot(doc: dict, path, title: str | None = None) -> None:
             tag = f" (z = {1e3 * z:.1f} mm)" if len(doc["depths"]) > 1 else ""
             ax.plot(r, np.degrees(la), "o-", color=f"C{j}", label=f"{doc['model']}: largest arc{tag}")
             ax.plot(r, np.degrees(me), "s--", mfc="none", color=f"C{j}", label=f"{doc['model']}: met measure{tag}")
+            if pts and "geometric_met" in pts[0]:
+                step = 360.0 / doc["directions"]
+                ax.plot(r, [step * len(p["geometric_met"]) for p in pts], "^:", color="0.55", mfc="none",
+                        label=f"straight-chain geometry{tag}")
+                ax.plot(r, [step * len(p["geometric_fold_met"]) for p in pts], "v:", color="0.35", mfc="none",
+                        label=f"geometry, fold <= 84 deg{tag}")
         ax.set_xlabel("r, distance from the tube axis (mm)")
         ax.set_title(f"{plane} view ({'z-x' if plane == 'side' else 'x-y'} plane)")
         ax.set_yticks([0, 90, 180, 270, 360])
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("approach-angle range (deg)")
-    axes[1].legend(fontsize=7, loc="upper right")
+    axes[1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.suptitle(title or (f"Dexterous workspace: closed form vs {doc['model']} model, K = {doc['directions']}, "
                            f"free: {', '.join(doc['free'])}"), fontsize=9)
     fig.tight_layout()

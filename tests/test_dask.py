@@ -69,11 +69,58 @@ def test_arcs_match_brute_force(k):
 def test_free_and_planes_validated():
     with pytest.raises(ProblemError, match="--free"):
         mw.parse_free("tension,warp")
-    with pytest.raises(ProblemError, match="insertion"):
-        mw.fallback_solve_circle(hc.load_problem(PAPER), [0.02, 0, 0.09], "front", 4, "sequential",
-                                 ("tension", "rotation", "magnet-direction", "insertion"))
+    with pytest.raises(ProblemError, match="--free"):
+        mw.parse_free(" , ")
     v = [mw.plane_direction("side", a) for a in mw.circle_angles(4)]
     assert np.allclose(v, [[0, 0, 1], [1, 0, 0], [0, 0, -1], [-1, 0, 0]], atol=1e-15)
+
+
+def test_rank_extensions_goal_on_the_axis_of_a_straight_tube():
+    """r = d / 2, side plane, 30 deg: one ball along v puts the tube tip at r = 1e-19 m, below
+    the bracket of the curvature root (it raised, and the whole circle task failed). The
+    candidate must be the (almost) straight tube: no tension, the tip on the axis."""
+    from hybrid_casadi import ik
+
+    p = hc.load_problem(PROBLEMS / "dexterity.toml")
+    free = ik.parse_free("tension,rotation,magnet-direction,magnet-position,insertion,extension")
+    t = mw.target_point(p, p.chain.ball_diameter / 2, mw.default_depth(p))
+    for deg in (30.0, 150.0):
+        v = mw.plane_direction("side", math.radians(deg))
+        one = next(c for c in ik.rank_extensions(p, t, v, free) if c["extended_balls"] == 1)
+        q = t - p.chain.ball_diameter * v
+        assert abs(q[0]) < 1e-15 and one["tensions"][0] < 1e-9
+        assert np.allclose(one["tube_tip"][:2], q[:2], atol=1e-12)
+
+
+def test_longest_first_order(tmp_path):
+    """Timed circles of an earlier run go longest first, a never-timed one counts as the
+    longest; untimed circles outside the closed-form band before those inside."""
+    from hybrid_casadi.runs import TaskStore
+
+    p = hc.load_problem(PAPER)
+    specs = [(f"t{i}", "fp", (), 0.1, r, "front") for i, r in enumerate([0.01, 0.02, 0.09, 0.03])]
+    assert [s[0] for s in mw.longest_first(specs, p)] == ["t2", "t0", "t1", "t3"]  # 0.09 m: beyond r_d
+    store = TaskStore(tmp_path, "workspace")
+    for key, sec in (("t0", 5.0), ("t1", 50.0), ("t3", 20.0)):
+        store.save(key, "old", {"status": "done", "seconds": sec})
+    assert [s[0] for s in mw.longest_first(specs, p, store)] == ["t2", "t1", "t3", "t0"]  # t2 ties t1, outside
+
+
+def test_geometric_circle_against_a_hand_built_reach():
+    """On the axis below the straight tube's tip (r = 0, z = L + insertion - 2 d for a
+    2-ball chain): +z is reached (straight tube, 2 balls ahead, insertion free); -z too, by
+    a straight tube inserted further, but only with the chain folded back 180 deg at the tip:
+    not within the fold limit. Without insertion a target 6 balls beyond the straight
+    tube's tip is reached along +z (at most 10 balls), with at most 2 balls it is not."""
+    p = hc.load_problem(PROBLEMS / "dexterity.toml")
+    L, d = p.tube.length, p.chain.ball_diameter
+    allfree = ("tension", "rotation", "magnet-direction", "magnet-position", "insertion", "extension")
+    reach, folded = mw.geometric_circle(p, [0.0, 0.0, L + 0.01 + 2 * d], "side", 4, allfree)
+    assert reach[0] and folded[0] and reach[2] and not folded[2]  # angle 0: v = +z; 180 deg: v = -z
+    noins = tuple(n for n in allfree if n != "insertion")
+    assert mw.geometric_circle(p, [0.0, 0.0, L + 6 * d], "side", 4, noins)[0][0]
+    two = hc.load_problem(PROBLEMS / "dexterity.toml", ["ik.extended_balls_max=2"])
+    assert not mw.geometric_circle(two, [0.0, 0.0, L + 6 * d], "side", 4, noins)[0][0]
 
 
 # ---------------------------------------------------------------------- same results
@@ -134,6 +181,9 @@ def test_resume_recomputes_nothing_finished(cluster, tmp_path):
     _same_points(first, second)
     # one task lost, one task's inputs changed (another problem): exactly those rerun
     files[0].unlink()
+    partial = mw.compute(p, "closed-form", R_SMALL, directions=8, out=tmp_path, stored_only=True)
+    assert partial["run"]["computed"] == 0 and not (tmp_path / "tasks" / files[0].name).exists()
+    assert [q["task"]["status"] for q in partial["points"]].count("not run") == 1
     third = mw.compute(p, "closed-form", R_SMALL, directions=8, engine=SerialEngine(), out=tmp_path)
     assert third["run"]["computed"] == 1
     moved = hc.load_problem(PAPER, ["chain.extended_balls=5"])
@@ -171,10 +221,11 @@ def test_closed_form_workspace_cli_unchanged_and_mech_options_need_model():
 # ---------------------------------------------------------------------- mechanics on the cluster
 @pytest.mark.slow
 def test_mechanics_workspace_on_cluster_matches_serial_and_builds_once(cluster, tmp_path):
-    """Sequential IK circles (6 nodes, K = 4, one r, both planes): the same statuses and
-    errors on the cluster as serially; each worker compiles its NLPs only once."""
+    """Sequential IK circles (6 nodes, K = 4, one r, both planes, one ranked cold start per
+    direction): the same statuses and errors on the cluster as serially; each worker
+    compiles its NLPs only once."""
     p = hc.load_problem(PAPER, ["solver.nodes=6"])
-    kw = {"r_values": [0.025], "directions": 4}
+    kw = {"r_values": [0.025], "directions": 4, "max_cold": 1}
     serial = mw.compute(p, "sequential", engine=SerialEngine(), **kw)
     dask = mw.compute(p, "sequential", engine=cluster, out=tmp_path, **kw)
     _same_points(serial, dask)
