@@ -40,9 +40,14 @@ def cluster():
 
 
 def _same_points(a: dict, b: dict) -> None:
+    """The same met directions (and so arcs) and the same statuses of the met ones. An unmet
+    direction's status names how its best attempt ended ("failed": an iteration limit,
+    "unreachable": converged away from the goal); the attempts that end at an iteration limit
+    are chaotic in the last bits of the arithmetic (BLAS threads differ between the test
+    process and a worker), so that name is not compared."""
     assert [(p["r"], p["plane"]) for p in a["points"]] == [(p["r"], p["plane"]) for p in b["points"]]
     for p, q in zip(a["points"], b["points"], strict=True):
-        assert p["statuses"] == q["statuses"]
+        assert [s == "solved" for s in p["statuses"]] == [s == "solved" for s in q["statuses"]]
         assert p["met"] == pytest.approx(q["met"], abs=1e-12)
         assert p["largest_arc"] == q["largest_arc"] and p["met_measure"] == q["met_measure"]
         assert p["closed_form_range"] == q["closed_form_range"]
