@@ -247,7 +247,7 @@ class _Model:
             self.points[int(case)][1].append(xyz)
         self.points = {k: (np.array(a), np.array(b, float)) for k, (a, b) in sorted(self.points.items())}
         self.last: list = [None] * len(problems)
-        self.last_tube: dict = {}
+        self.last_tube: list = [None] * len(problems)
         self._cache: tuple | None = None
         self.solves = 0
 
@@ -259,22 +259,12 @@ class _Model:
         if self._cache is not None and np.array_equal(self._cache[0], delta):
             return self._cache[1:]
         from .sensitivity import sensitivity_at, with_parameters
-        from .statics import solve_forward
 
         res, jac, fwd = [], [], []
         for k, pr in enumerate(self.problems):
             case = with_parameters(pr, dict(zip(self.names, self.base[k] + delta, strict=True)))
             if self.measured[k] is not None:
-                warm = self.last[k] is not None
-                if warm:
-                    fm0, rep0 = self.last[k]
-                    fm0.last = rep0
-                fm, rep, p, nodes_s = solve_forward(case, self.model, warm=warm)
-                self.solves += 1
-                if not rep.success:
-                    raise ProblemError(f"calibrate: case {k} failed to solve at {self._text(delta)} "
-                                       f"({rep.status})")
-                self.last[k] = (fm, rep)
+                fm, rep, p, nodes_s = self._solve(case, self.last, k, f"case {k}", delta)
                 sens = sensitivity_at(case, fm, rep.x, p, rep.lam_g, self.names)
                 y = sens.values
                 res.append(np.concatenate([y[6:9], y[0:3]]) - self.measured[k])
@@ -288,22 +278,27 @@ class _Model:
         self._cache = (delta.copy(), *out)
         return out
 
+    def _solve(self, problem: Problem, store, k: int, what: str, delta):
+        """Forward solve of ``problem``, warm from ``store[k]`` (this case's last solution, kept
+        there: `store` is ``last`` or ``last_tube``); a failure is a one-line `ProblemError`."""
+        from .statics import solve_forward
+
+        prev = store[k]
+        if prev is not None:
+            prev[0].last = prev[1]
+        fm, rep, p, nodes_s = solve_forward(problem, self.model, warm=prev is not None)
+        self.solves += 1
+        if not rep.success:
+            raise ProblemError(f"calibrate: {what} failed to solve at {self._text(delta)} ({rep.status})")
+        store[k] = (fm, rep)
+        return fm, rep, p, nodes_s
+
     def _centreline(self, k: int, case: Problem, delta) -> tuple[np.ndarray, np.ndarray]:
         """Residuals (model - measured, m) and Jacobian of case k's centreline points."""
         from .sensitivity import kkt_sensitivity, parameter_derivative
-        from .statics import solve_forward
 
         tube = tube_only(case)
-        warm = k in self.last_tube
-        if warm:
-            fm0, rep0 = self.last_tube[k]
-            fm0.last = rep0
-        fm, rep, p, nodes_s = solve_forward(tube, self.model, warm=warm)
-        self.solves += 1
-        if not rep.success:
-            raise ProblemError(f"calibrate: case {k}'s tube-only run failed to solve at {self._text(delta)} "
-                               f"({rep.status})")
-        self.last_tube[k] = (fm, rep)
+        fm, rep, p, nodes_s = self._solve(tube, self.last_tube, k, f"case {k}'s tube-only run", delta)
         D = parameter_derivative(tube, fm, self.names)  # the chain's and magnet's columns are zero
         dx = kkt_sensitivity(fm, rep.x, p, rep.lam_g, D)[0]
         s_m, xyz = self.points[k]
