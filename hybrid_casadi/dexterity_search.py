@@ -190,7 +190,7 @@ def _entry(plane: str, angle: float, v, out: dict, seconds: float) -> dict:
 def solve_circle(problem: Problem, target, plane: str, directions: int, model: str = "sequential",
                  free=None, *, max_cold: int = 2, both_ways: bool = True,
                  mirrors: bool = True, second_look_on: bool = False,
-                 cold_budget: float | None = None) -> list[dict]:
+                 cold_budget: float | None = None, cold_directions: int | None = None) -> list[dict]:
     """Solve K approach directions around one plane's circle at ``target`` (one task).
 
     Parameters
@@ -219,6 +219,13 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         the first direction's) are tried; the continuation and mirror starts still are. The
         directions left are reported with the closest pose found and "cold starts skipped:
         budget spent" in their reason (for the slow coupled model).
+    cold_directions : int, optional
+        At most this many directions of the circle get ranked cold starts (the first
+        direction's included); the others are reached by continuation and mirror starts or
+        reported with the closest pose found and "cold starts skipped" in their reason. Unlike
+        ``cold_budget`` the result does not depend on the machine's speed (the mechanics
+        workspace's ``--cold-directions``: a miss costs 20-70 s of cold starts, a continuation
+        step 0.1-1 s).
 
     Returns
     -------
@@ -231,6 +238,8 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         raise ProblemError(f"dexterity: --model must be sequential or coupled, got {model!r}")
     if not isinstance(directions, int | np.integer) or directions < 1:
         raise ProblemError(f"dexterity: --directions must be a positive integer, got {directions!r}")
+    if cold_directions is not None and (not isinstance(cold_directions, int | np.integer) or cold_directions < 1):
+        raise ProblemError(f"--cold-directions must be a positive integer, got {cold_directions!r}")
     free = ikmod.parse_free(free)
     goal = np.asarray(target, float)
     if goal.shape != (3,) or not np.all(np.isfinite(goal)):
@@ -260,6 +269,16 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
     skipped: set[int] = set()
     path: list[dict | None] = [None] * K  # the last converged IK point at each direction
     cold_done = [False] * K
+
+    def out_of_cold() -> str | None:
+        """Why no further ranked cold starts are tried (None: they are)."""
+        if cold_budget is not None and time.perf_counter() - t_circle > cold_budget:
+            return f"budget {cold_budget:g} s spent"
+        if cold_directions is not None and sum(cold_done) >= cold_directions:
+            return f"{cold_directions} cold direction{'s' if cold_directions > 1 else ''} tried"
+        return None
+
+    skip_why: list[str] = []
 
     def keep_path(k, outs):
         pts = [o for o in outs if o is not None and "_rep" in o and o["_rep"].success
@@ -307,7 +326,9 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
             t0 = time.perf_counter()
             out, st = solve_direction(problem, goal, vs[k], model, free, neighbours=src, max_cold=0)
             record(k, out, st, time.perf_counter() - t0)
-            changed |= solved(k)
+            if solved(k):  # continued both ways at once: a sweep in one direction would
+                changed = True  # leave the other neighbour to a cold start
+                spread(k)
         return changed
 
     def solved(k):
@@ -329,8 +350,10 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         for k in range(K):
             t0 = time.perf_counter()
             src = through(k - 1)
-            if not src and k > 0 and cold_budget is not None and t0 - t_circle > cold_budget:
+            why = out_of_cold() if not src and k > 0 else None
+            if why:
                 skipped.add(k)
+                skip_why.append(why)
                 continue
             out, st = solve_direction(problem, goal, vs[k], model, free, neighbours=src,
                                       max_cold=0 if src else max(1, max_cold))
@@ -365,8 +388,10 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
                 if not todo:
                     break
                 k = max(todo, key=lambda k: (gap(k), -k))
-                if cold_budget is not None and time.perf_counter() - t_circle > cold_budget:
+                why = out_of_cold()
+                if why:
                     skipped.update(todo)
+                    skip_why.append(why)
                     break
                 cold_done[k] = True
                 skipped.discard(k)
@@ -384,7 +409,7 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         e = _entry(plane, angles[k], vs[k], out, seconds[k])
         e["attempts"] = tried[k]
         if k in skipped and e["status"] != "solved":
-            e["reason"] = "; ".join(filter(None, [e["reason"], f"cold starts skipped: budget {cold_budget:g} s spent"]))
+            e["reason"] = "; ".join(filter(None, [e["reason"], f"cold starts skipped: {skip_why[-1]}"]))
         entries.append(e)
     if second_look_on:
         with ipopt_print_level(problem.solver.print_level):

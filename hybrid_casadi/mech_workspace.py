@@ -46,6 +46,11 @@ MECH_MODELS = ("sequential", "coupled")
 DEFAULT_MAX_COLD = 2
 """Ranked cold (extension, insertion) candidates per direction that no neighbour reaches
 (`hybrid_casadi.dexterity_search.solve_circle`'s ``max_cold``; at least 1 in its first sweep)."""
+DEFAULT_COLD_DIRECTIONS = 3
+"""Directions per circle that get ranked cold starts (``--cold-directions``; the first one's
+included; `hybrid_casadi.dexterity_search.solve_circle`'s ``cold_directions``). The rest of a
+circle is reached by continuation and mirror images: on the paper's robot an unmet direction
+costs 20-70 s of cold starts and a continuation step 0.1-1 s (docs/workspace.md)."""
 TASK_VERSION = 1
 """Part of every task's fingerprint: bump it when a task's result would change."""
 
@@ -186,7 +191,8 @@ def _limit_threads() -> None:
 
 
 def circle_task(problem: Problem, target, plane: str, directions: int, model: str,
-                free: Sequence[str], max_cold: int = DEFAULT_MAX_COLD) -> dict:
+                free: Sequence[str], max_cold: int = DEFAULT_MAX_COLD,
+                cold_directions: int | None = DEFAULT_COLD_DIRECTIONS) -> dict:
     """One workspace task (runs in a worker): a whole direction circle. Never raises.
 
     Returns ``{"status": "done", "directions": [...], "seconds", "worker": {"pid",
@@ -203,7 +209,8 @@ def circle_task(problem: Problem, target, plane: str, directions: int, model: st
             _reset_warm_state()
             from .dexterity_search import solve_circle
 
-            entries = solve_circle(problem, target, plane, directions, model, tuple(free), max_cold=max_cold)
+            entries = solve_circle(problem, target, plane, directions, model, tuple(free), max_cold=max_cold,
+                                   cold_directions=cold_directions)
     except Exception as exc:  # noqa: BLE001 - a task reports, the run goes on
         return {"status": "failed", "reason": " ".join(f"{type(exc).__name__}: {exc}".split()),
                 "seconds": time.perf_counter() - t0}
@@ -275,7 +282,7 @@ def _task_key(depth: float, r: float, plane: str) -> str:
 def compute(problem: Problem, model: str = "sequential", r_values=None, depths=None, directions: int = 24,
             free: Sequence[str] | str | None = None, engine=None, out=None, force: bool = False,
             progress: bool = False, planes: Sequence[str] = PLANES, max_cold: int = DEFAULT_MAX_COLD,
-            stored_only: bool = False) -> dict:
+            stored_only: bool = False, cold_directions: int | None = DEFAULT_COLD_DIRECTIONS) -> dict:
     """The mechanics dexterous workspace (``workspace --model``): met direction arcs against r.
 
     Parameters
@@ -305,6 +312,11 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
     max_cold : int
         Ranked cold candidates per direction no neighbour reaches (``--max-cold``; each
         costs one or two cold IK solves, the price of an unmet direction).
+    cold_directions : int or None
+        Directions per circle that get those cold starts (``--cold-directions``, default
+        `DEFAULT_COLD_DIRECTIONS`; None: every unmet one). The others are reached by
+        continuation and mirror images or reported unmet with "cold starts skipped" in their
+        reason; the result does not depend on the machine's speed.
     stored_only : bool
         Compute nothing: report the circles already in ``out`` (``--stored-only``; e.g. of a
         run still going on in another process), the others with task status ``"not run"``.
@@ -346,6 +358,10 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
     max_cold = int(max_cold)
     if not 1 <= max_cold <= 10:
         raise ProblemError(f"--max-cold: {max_cold}: must be >= 1 and <= 10")
+    if cold_directions is not None:
+        if isinstance(cold_directions, bool) or int(cold_directions) != cold_directions or cold_directions < 1:
+            raise ProblemError(f"--cold-directions: {cold_directions}: must be a positive integer or 'all'")
+        cold_directions = int(cold_directions)
     if not 4 <= directions <= 720:
         raise ProblemError(f"--directions: {directions}: must be >= 4 and <= 720")
     r_values = default_r_values(problem) if r_values is None else np.asarray(r_values, float).ravel()
@@ -367,9 +383,10 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
                 key = _task_key(z, r, plane)
                 fp = fingerprint({"version": TASK_VERSION, "problem": doc, "target": target, "plane": plane,
                                   "directions": directions, "model": model, "free": list(free)}
-                                 | ({} if max_cold == DEFAULT_MAX_COLD else {"max_cold": max_cold}))
-                specs.append((key, fp, (problem, target, plane, directions, model, free, max_cold), z, float(r),
-                              plane))
+                                 | ({} if max_cold == DEFAULT_MAX_COLD else {"max_cold": max_cold})
+                                 | {"cold_directions": cold_directions})
+                specs.append((key, fp, (problem, target, plane, directions, model, free, max_cold, cold_directions),
+                              z, float(r), plane))
     store = TaskStore(out, "workspace") if out is not None else None
     results: dict = {}
     reused = []
@@ -400,6 +417,7 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
     wall = time.perf_counter() - t0
     doc_out = _document(problem, model, free, depths, directions, specs, results, r_values)
     doc_out["max_cold"] = max_cold
+    doc_out["cold_directions"] = cold_directions
     solves = sum(len(results[s[0]].get("directions") or []) for s in todo if s[0] in results)
     doc_out["run"] = {**engine.describe(), "tasks": len(specs), "computed": len(todo), "reused": len(reused),
                       "seconds": wall, "solves": solves,

@@ -14,6 +14,7 @@ same directions. The load average is recorded before and after.
 
     python scripts/bench_workspace.py [--model sequential] [--nodes 10] [--directions 24]
         [--r-values 0.0229 0.0548] [--depth 0.110] [--workers 1 2] [--no-serial]
+        [--max-cold N] [--cold-directions N|all]
         [--out out/bench_workspace.json]
 """
 
@@ -45,6 +46,8 @@ def main() -> None:
     ap.add_argument("--depth", type=float, default=0.110, help="m")
     ap.add_argument("--free", default=ALL_FREE)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--max-cold", type=int, default=None, help="ranked cold starts per direction (default 2)")
+    ap.add_argument("--cold-directions", default=None, help="directions per circle with cold starts (3, or all)")
     ap.add_argument("--no-serial", action="store_true", help="skip the serial loop (speed-ups then vs 1 worker)")
     ap.add_argument("--out", default="out/bench_workspace.json")
     args = ap.parse_args()
@@ -59,6 +62,10 @@ def main() -> None:
 
     problem = hc.load_problem(args.problem, [f"solver.nodes={args.nodes}"])
     kw = {"r_values": args.r_values, "directions": args.directions, "free": args.free, "depths": [args.depth]}
+    if args.max_cold is not None:
+        kw["max_cold"] = args.max_cold
+    if args.cold_directions is not None:
+        kw["cold_directions"] = None if args.cold_directions == "all" else int(args.cold_directions)
     rows, met = [], {}
     runs = ([] if args.no_serial else [("serial", None)]) + [(f"dask x{n}", n) for n in args.workers]
     load_before = os.getloadavg()

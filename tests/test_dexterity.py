@@ -499,3 +499,44 @@ def test_circle_continues_through_a_saddle_before_any_cold_start(monkeypatch):
     entries = ds.solve_circle(p, [0.025, 0.0, 0.110], "front", K, "sequential", free, cold_budget=0.0)
     assert (1, "cold") not in calls and calls[0] == (0, "cold")
     assert entries[1]["status"] == "unreachable" and "budget 0 s spent" in entries[1]["reason"]
+
+
+def test_cold_directions_bounds_the_ranked_cold_starts_of_a_circle(monkeypatch):
+    """``cold_directions`` (the workspace's ``--cold-directions``) caps how many directions of
+    a circle get ranked cold starts, whatever the machine's speed: stubbed solver in which every
+    direction but 0 deg is only ever a saddle, so each one asks for a cold start; with no cap
+    all K get one, with a cap of 2 exactly two do and the rest say why they got none."""
+    from types import SimpleNamespace
+
+    p = load_problem(PROBLEMS / "dexterity.toml")
+    free = parse_free(ALL + ",magnet-position")
+    K = 6
+    calls = []
+
+    def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
+        k = int(round(math.degrees(math.atan2(v[1], v[0])) / 60.0)) % K
+        kind = "continuation" if neighbours else ("hint" if hints else "cold")
+        calls.append((k, kind))
+        met = k == 0
+        out = {"status": "solved" if met else "unreachable", "reason": None if met else "saddle",
+               "forward": {"status": "solved", "stable": met}, "_rep": SimpleNamespace(success=True),
+               "direction": list(v), "extended_balls": 4, "position_error": 0.0, "direction_error": 0.0,
+               "start": kind, "tendon_tensions": [1.0], "base_rotation": 0.0, "insertion": 0.01,
+               "magnet": {"position": [0.05, 0.0, 0.2], "direction": [0.0, 1.0, 0.0]}, "magnet_clearance": 0.02,
+               "tip": [0.025, 0.0, 0.11], "tip_direction": list(v), "stable": met, "family": "chain_up",
+               "warnings": [], "solver": {"status": "Solve_Succeeded", "iterations": 5}, "free": sorted(free),
+               "goal": [0.025, 0.0, 0.11]}
+        return out, []
+
+    monkeypatch.setattr(ds, "solve_direction", fake)
+    target = [0.025, 0.0, 0.110]
+    ds.solve_circle(p, target, "front", K, "sequential", free, mirrors=False)
+    assert sorted(k for k, kind in calls if kind == "cold") == list(range(K))
+    calls.clear()
+    entries = ds.solve_circle(p, target, "front", K, "sequential", free, mirrors=False, cold_directions=2)
+    cold = [k for k, kind in calls if kind == "cold"]
+    assert len(cold) == 2 and cold[0] == 0
+    skipped = [e for k, e in enumerate(entries) if k not in cold]
+    assert skipped and all("cold starts skipped: 2 cold directions tried" in e["reason"] for e in skipped)
+    with pytest.raises(ProblemError, match="cold-directions"):
+        ds.solve_circle(p, target, "front", K, "sequential", free, cold_directions=0)

@@ -18,8 +18,8 @@ EXAMPLES = [
     "--workers 2 --out out/ws",
 ]
 
-MECH_OPTIONS = ("r_values", "depth", "depths", "directions", "free", "max_cold", "scheduler", "workers", "out",
-                "force", "stored_only")
+MECH_OPTIONS = ("r_values", "depth", "depths", "directions", "free", "max_cold", "cold_directions", "scheduler",
+                "workers", "out", "force", "stored_only")
 
 
 def _count(text: str) -> int:
@@ -27,6 +27,10 @@ def _count(text: str) -> int:
         return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def _count_or_all(text: str) -> int | str:
+    return "all" if text.strip().lower() == "all" else _count(text)
 
 
 def register(sub) -> None:
@@ -47,6 +51,9 @@ def register(sub) -> None:
     w.add_argument("--max-cold", dest="max_cold", type=_count, default=None, metavar="N",
                    help="ranked cold starts per direction that no neighbour reaches (2; fewer: unmet "
                         "directions cost less)")
+    w.add_argument("--cold-directions", dest="cold_directions", type=_count_or_all, default=None, metavar="N|all",
+                   help="directions per circle that get those cold starts (3; the rest by continuation "
+                        "and mirror images; 'all': every unmet direction)")
     w.add_argument("--scheduler", default=None, metavar="ADDRESS|local",
                    help="Dask: 'local' (a LocalCluster on 127.0.0.1) or tcp://HOST:PORT")
     w.add_argument("--workers", type=_count, default=None, metavar="N",
@@ -100,7 +107,9 @@ def _run_mechanics(problem, args) -> int:
                          directions=args.directions or 24, free=free, engine=engine,
                          out=args.out or "out/workspace", force=args.force, progress=True,
                          max_cold=mw.DEFAULT_MAX_COLD if args.max_cold is None else args.max_cold,
-                         stored_only=args.stored_only)
+                         stored_only=args.stored_only,
+                         cold_directions=(mw.DEFAULT_COLD_DIRECTIONS if args.cold_directions is None
+                                          else None if args.cold_directions == "all" else args.cold_directions))
     if args.json:
         print(dumps(doc))
     else:
