@@ -16,6 +16,7 @@ no global state.
 from __future__ import annotations
 
 import itertools
+import time
 from collections.abc import Mapping, Sequence
 
 from .params import Problem
@@ -202,7 +203,7 @@ def inverse(problem: Problem, goal, direction, model: str = "sequential", *,
 
 
 def dexterity(problem: Problem, target, plane: str = "both", directions: int = 24,
-              model: str = "sequential", free=None, **options):
+              model: str = "sequential", free=None, *, what_if: bool = False, **options):
     """A target approached from every direction of the front and/or side circle (paper V-B).
 
     Each plane's K directions are solved as a continuation around the circle, both ways,
@@ -224,8 +225,14 @@ def dexterity(problem: Problem, target, plane: str = "both", directions: int = 2
     model : {"sequential", "coupled"}
     free : str or iterable of str, optional
         Free inputs as in `inverse` (the demonstration frees all six).
+    what_if : bool
+        Then, for every unmet direction, what it would take (`hybrid_casadi.what_if`: the
+        direction solved again under each change, one at a time: field x1.5 and x2, the
+        magnet closer, 3 more balls, tension x2), stored as the entry's
+        ``what_it_would_take`` and counted per plane in ``what_it_would_take``.
     **options
-        ``max_cold``, ``both_ways``, ``mirrors`` of `dexterity_search.solve_circle`.
+        ``max_cold``, ``both_ways``, ``mirrors``, ``cold_budget``, ``cold_directions`` of
+        `dexterity_search.solve_circle`.
 
     Returns
     -------
@@ -247,7 +254,18 @@ def dexterity(problem: Problem, target, plane: str = "both", directions: int = 2
     check_model(model, ("sequential", "coupled"))
     from .dexterity_search import DexterityResult, dexterity_document
 
-    return DexterityResult(dexterity_document(problem, target, plane, directions, model, free, **options))
+    doc = dexterity_document(problem, target, plane, directions, model, free, **options)
+    if what_if:
+        from . import what_if as wi
+
+        t0 = time.perf_counter()
+        doc["what_it_would_take"] = {}
+        for pl in doc["summary"]:
+            entries = [e for e in doc["directions"] if e["plane"] == pl]
+            doc["what_it_would_take"][pl] = {"unmet": sum(e["status"] != "solved" for e in entries),
+                                            "met_with": wi.attach(problem, target, entries, model, free)}
+        doc["what_it_would_take"]["seconds"] = time.perf_counter() - t0
+    return DexterityResult(doc)
 
 
 def workspace(problem: Problem, model: str = "closed-form", *, r_values=None, depths=None,

@@ -28,6 +28,9 @@ def register(sub) -> None:
                         "magnet-position,insertion,extension); default the first three")
     d.add_argument("--out", default="out/dexterity", metavar="DIR", help="writes dexterity.json there")
     add_plot(d, "the met configurations per plane (like the paper's Fig. 6)")
+    d.add_argument("--what-if", dest="what_if", action="store_true",
+                   help="then solve every unmet direction again under one change at a time (field x1.5, x2, "
+                        "magnet closer, 3 more balls, tension x2): what it would take")
 
 
 def run(args) -> int:
@@ -45,7 +48,7 @@ def run(args) -> int:
     check_plot_path(args.plot)
     problem = api.load_problem(args.problem, args.overrides)
     result = api.dexterity(problem, args.target, plane=args.plane, directions=args.directions,
-                           model=args.model, free=args.free)
+                           model=args.model, free=args.free, what_if=args.what_if)
     write_json(out / "dexterity.json", result.data)
     if args.plot:
         from ..dexterity_search import plot_dexterity
@@ -55,6 +58,13 @@ def run(args) -> int:
         print(result.to_json())
     else:
         print(result.summary_text())
+        wit = result.data.get("what_it_would_take")
+        if wit:
+            from ..what_if import summary_line
+
+            for pl, w in wit.items():
+                if pl != "seconds":
+                    print(f"{pl}: " + summary_line(w["met_with"], w["unmet"]))
         print(f"wrote {out / 'dexterity.json'}" + (f" and {args.plot}" if args.plot else ""))
     return EXIT_OK if all(s["met"] == s["requested"] for s in result.data["summary"].values()) \
         else EXIT_UNREACHABLE

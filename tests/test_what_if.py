@@ -1,0 +1,75 @@
+"""`hybrid_casadi.what_if`: what it would take to meet an unmet direction.
+
+The reference is a goal reachable by construction: a forward solve at a tendon tension above
+the IK's bound gives the tip and its direction; with the bound below that tension the goal is
+not met (five conditions, four free inputs: the constructed inputs are isolated), and the
+change "more tension" must meet it again in a forward re-solve, while a change that does not
+touch the limiting bound must not.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from helpers import PROBLEMS
+
+from hybrid_casadi import what_if
+from hybrid_casadi.ik import ik_result, with_inputs
+from hybrid_casadi.problem import load_problem
+from hybrid_casadi.statics import forward_result
+
+
+@pytest.fixture(scope="module")
+def limited():
+    """(problem with ik.max_tension = 4 N, goal, direction, the IK's closest pose as an entry)."""
+    p = load_problem(PROBLEMS / "paper.toml")
+    p = replace(p, solver=replace(p.solver, nodes=10))
+    m = np.array([0.3, 1.0, 0.2]) / np.linalg.norm([0.3, 1.0, 0.2])
+    f = forward_result(with_inputs(p, [8.0], 0.3, m), "sequential")
+    assert f["status"] == "solved" and f["stable"]
+    goal, v = np.asarray(f["tip"]), np.asarray(f["tip_direction"])
+    q = replace(p, ik=replace(p.ik, max_tension=4.0))
+    out = ik_result(q, goal, v, "sequential", max_starts=1)
+    assert out["status"] != "solved"  # the bound holds the tension below the 8 N the goal needs
+    assert out["tendon_tensions"][0] == pytest.approx(4.0, abs=1e-6)
+    return q, goal, v, out | {"direction": v.tolist()}
+
+
+def test_more_tension_meets_what_the_tension_bound_stopped(limited):
+    q, goal, v, entry = limited
+    report = what_if.what_it_would_take(q, goal, entry, "sequential", max_starts=1,
+                                        relaxations=[what_if._tension(2.5), what_if._field(1.5)])
+    by = {t["change"]: t for t in report}
+    t = by["tension x2.5"]
+    assert t["met"] and t["stable"] is True and t["start"] == "the IK's own starts"
+    assert t["position_error"] < 1e-4 and t["direction_error"] < math.radians(0.5)
+    assert t["seconds"] > 0
+    # a stronger field does not help: in the sequential model the chain does not load the
+    # tube, so the tube tip (one chain length behind the goal) still needs the 8 N the bound forbids
+    assert by["field x1.5"]["met"] is False
+
+
+def test_relaxations_change_only_what_they_say():
+    p = load_problem(PROBLEMS / "dexterity.toml")
+    rel = {r.name: r for r in what_if.default_relaxations()}
+    assert list(rel) == ["field x1.5", "field x2", "magnet closer", "3 more balls", "tension x2"]
+    f2 = rel["field x2"].apply(p)
+    assert f2.magnet.dipole_moment == pytest.approx(2 * p.magnet.dipole_moment, rel=1e-12)
+    assert f2.chain == p.chain and f2.ik == p.ik
+    mb = rel["3 more balls"].apply(p)
+    assert (mb.chain.total_balls, mb.ik.extended_balls_max) == (p.chain.total_balls + 3, p.ik.extended_balls_max + 3)
+    assert tuple(rel["3 more balls"].extensions(mb, 9)) == (9, 12)
+    cl = rel["magnet closer"].apply(p)
+    assert cl.ik.magnet_min_distance == pytest.approx(0.5 * p.ik.magnet_min_distance)
+    assert cl.ik.magnet_clearance == pytest.approx(0.001)
+    assert rel["tension x2"].apply(p).ik.max_tension == pytest.approx(2 * p.ik.max_tension)
+
+
+def test_no_pose_no_attempt():
+    p = load_problem(PROBLEMS / "dexterity.toml")
+    entry = {"status": "failed", "direction": [1.0, 0, 0], "tendon_tensions": None, "magnet": None}
+    assert what_if.what_it_would_take(p, [0.025, 0, 0.11], entry) == []
+    assert what_if.summary_line({}, 0) == "what it would take: every direction met"
