@@ -23,7 +23,7 @@ from hybrid_casadi.statics import forward_result
 
 
 @pytest.fixture(scope="module")
-def limited():
+def limited():  # a few seconds of IK solves: the test using it is marked slow
     """(problem with ik.max_tension = 4 N, goal, direction, the IK's closest pose as an entry)."""
     p = load_problem(PROBLEMS / "paper.toml")
     p = replace(p, solver=replace(p.solver, nodes=10))
@@ -38,6 +38,7 @@ def limited():
     return q, goal, v, out | {"direction": v.tolist()}
 
 
+@pytest.mark.slow
 def test_more_tension_meets_what_the_tension_bound_stopped(limited):
     q, goal, v, entry = limited
     report = what_if.what_it_would_take(q, goal, entry, "sequential", max_starts=1,
