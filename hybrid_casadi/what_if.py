@@ -163,14 +163,14 @@ def what_it_would_take(problem: Problem, target, entry: dict, model: str = "sequ
 
 
 def attach(problem: Problem, target, entries: list[dict], model: str = "sequential", free=None,
-           relaxations: Sequence[Relaxation] | None = None) -> dict:
+           relaxations: Sequence[Relaxation] | None = None, max_starts: int | None = None) -> dict:
     """`what_it_would_take` for every unmet entry, stored as its ``what_it_would_take``;
     returns the count of directions each change makes met (``{change: count}``)."""
     counts: dict[str, int] = {}
     for e in entries:
         if e["status"] == "solved":
             continue
-        e["what_it_would_take"] = what_it_would_take(problem, target, e, model, free, relaxations)
+        e["what_it_would_take"] = what_it_would_take(problem, target, e, model, free, relaxations, max_starts)
         for t in e["what_it_would_take"]:
             counts[t["change"]] = counts.get(t["change"], 0) + int(t["met"])
     return counts
