@@ -14,7 +14,7 @@ same directions. The load average is recorded before and after.
 
     python scripts/bench_workspace.py [--model sequential] [--nodes 10] [--directions 24]
         [--r-values 0.0229 0.0548] [--depth 0.110] [--workers 1 2] [--no-serial]
-        [--max-cold N] [--cold-directions N|all]
+        [--depths Z ...] [--planes front side] [--max-cold N] [--cold-directions N|all]
         [--out out/bench_workspace.json]
 """
 
@@ -44,6 +44,8 @@ def main() -> None:
     ap.add_argument("--directions", type=int, default=24)
     ap.add_argument("--r-values", type=float, nargs="+", default=[0.0229, 0.0548])
     ap.add_argument("--depth", type=float, default=0.110, help="m")
+    ap.add_argument("--depths", type=float, nargs="+", default=None, help="m (several depths: more tasks)")
+    ap.add_argument("--planes", nargs="+", default=["front", "side"], choices=["front", "side"])
     ap.add_argument("--free", default=ALL_FREE)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--max-cold", type=int, default=None, help="ranked cold starts per direction (default 2)")
@@ -61,7 +63,8 @@ def main() -> None:
     from hybrid_casadi.runs import DaskEngine, SerialEngine
 
     problem = hc.load_problem(args.problem, [f"solver.nodes={args.nodes}"])
-    kw = {"r_values": args.r_values, "directions": args.directions, "free": args.free, "depths": [args.depth]}
+    kw = {"r_values": args.r_values, "directions": args.directions, "free": args.free,
+          "depths": args.depths or [args.depth], "planes": args.planes}
     if args.max_cold is not None:
         kw["max_cold"] = args.max_cold
     if args.cold_directions is not None:
@@ -99,9 +102,10 @@ def main() -> None:
     first = next(iter(met.values()))
     same = all(v == first for v in met.values())
     out = {"problem": args.problem, "model": args.model, "nodes": args.nodes, "directions": args.directions,
-           "r_values": args.r_values, "depth": args.depth, "free": args.free, "cpus": os.cpu_count(),
+           "r_values": args.r_values, "depths": args.depths or [args.depth], "planes": args.planes,
+           "free": args.free, "cpus": os.cpu_count(),
            "same_statuses": same, "load_before": load_before, "load_after": os.getloadavg(), "rows": rows,
-           "units": {"seconds": "s", "solves_per_second": "1/s", "depth": "m", "r_values": "m"}}
+           "units": {"seconds": "s", "solves_per_second": "1/s", "depths": "m", "r_values": "m"}}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
     print("\n| engine | workers | wall s | IK solves/s | speed-up | efficiency | utilisation | longest task s |\n"
