@@ -137,12 +137,51 @@ def solve_direction(problem: Problem, goal, v, model: str, free: frozenset[str],
     return best, steps
 
 
+SEEDED = "sequential seed"
+"""The ``start`` of a coupled attempt begun at its sequential seed entry's inputs: "sequential
+seed (met)" or "sequential seed (unmet: its closest pose)"."""
+
+
+def seed_hint(problem: Problem, entry: dict) -> dict | None:
+    """The start a sequential circle's entry gives the coupled IK at the same direction: its
+    inputs (tensions N, phi rad, insertion m, extended balls, magnet pose m), as
+    `solve_direction`'s ``hints`` take them; None for a direction no start reached (no pose).
+
+    The coupled model differs from the sequential one only by the chain's load on the tube
+    (paper section III: the inside balls in the lumen, the wire's reaction), so a met
+    sequential pose is within that load's deflection of a coupled one; an unmet entry's
+    closest pose (a saddle or a stable pose off the goal) is still a start near a family."""
+    if entry.get("start") is None or entry.get("tip") is None:
+        return None
+    met = entry["status"] == "solved"
+    m = entry["magnet"]
+    return {"tensions": list(entry["tendon_tensions"]), "phi": float(entry["base_rotation"]),
+            "insertion": float(entry["insertion"]), "extended_balls": int(entry["extended_balls"]),
+            "magnet_position": list(m["position"]), "magnet_direction": list(m["direction"]),
+            "label": f"{SEEDED} ({'met' if met else 'unmet: its closest pose'})"}
+
+
+def seed_summary(entry: dict) -> dict:
+    """The ``seed`` field of a seeded coupled entry: the sequential entry's ``status``, ``start``,
+    ``family``, ``position_error`` (m), ``direction_error`` (rad), ``stable`` and ``seconds`` (s)."""
+    return {"model": "sequential"} | {k: entry.get(k) for k in ("status", "start", "family", "position_error",
+                                                                "direction_error", "stable", "seconds")}
+
+
 def _with_extension(problem: Problem, n: int) -> Problem:
     return replace(problem, chain=replace(problem.chain, extended_balls=int(n)))
 
 
 def _cold(problem, goal, v, model, free, hint) -> dict:
     prob_n = _with_extension(problem, hint["extended_balls"])
+    hint = _fixed_inputs(problem, free, hint)
+    if model == "coupled" and str(hint.get("label", "")).startswith(SEEDED):
+        return _seeded_coupled(prob_n, goal, v, free, hint)
+    return ikmod._attempt(prob_n, goal, v, model, free, False, 0, hint=hint)
+
+
+def _fixed_inputs(problem, free, hint) -> dict:
+    """The hint with every input that is not free at its problem value."""
     if "magnet-direction" not in free or "magnet-position" not in free:
         hint = dict(hint)
         if "magnet-position" not in free:
@@ -155,7 +194,78 @@ def _cold(problem, goal, v, model, free, hint) -> dict:
         hint = dict(hint) | {"tensions": [t.tension for t in problem.tube.tendons]}
     if "rotation" not in free:
         hint = dict(hint) | {"phi": problem.tube.base_rotation}
-    return ikmod._attempt(prob_n, goal, v, model, free, False, 0, hint=hint)
+    return hint
+
+
+SEED_PULL = (4.0, 3.0, 2.2, 1.6, 1.25, 1.0)
+"""Magnet distances (multiples of the seed's distance to the goal, capped at 0.95
+ik.magnet_max_distance) of the stages of `_seeded_coupled`, farthest first."""
+
+
+def _seeded_coupled(problem: Problem, goal, v, free: frozenset[str], hint: dict) -> dict:
+    """A coupled IK attempt started at a sequential solution's inputs (``hint``), through a
+    homotopy in the magnet's distance (`SEED_PULL`).
+
+    The coupled model adds the chain's load on the tube (paper section III). With the magnet
+    a few centimetres from the chain that load is large: at a sequential front-view pose
+    (magnet 33 mm from the goal, exact field) no coupled equilibrium is found from the
+    sequential state at the same inputs, and the coupled tip is 6 mm off with the magnet 4
+    times as far, 34 mm off at 3 times. So: the magnet is moved away from the goal along
+    the line through its seed position, the coupled forward statics is solved there from the
+    sequential state (the load is small there), the coupled IK (the magnet held) is solved
+    from that equilibrium, and then warm (`ik.solve_ik`'s ``from_rep``) at each nearer
+    magnet distance back to the seed's; finally the magnet is released (when it is free).
+    Every stage's IK point meets the goal as well as it can (a least-squares objective), so
+    a stage need not meet it. Returns the attempt (`ik.attempt_result`) of the last stage.
+    """
+    from .statics import get_model, solve_forward, structure_for
+
+    goal = np.asarray(goal, float)
+    L = problem.tube.length
+    ik = problem.ik
+    mpos = np.asarray(hint["magnet_position"], float)
+    d = float(np.linalg.norm(mpos - goal))
+    u = (mpos - goal) / d if d > 0 else np.array([0.0, 0.0, 1.0])
+    dists = []
+    for f in SEED_PULL:
+        dist = min(f * d, 0.95 * ik.magnet_max_distance) if f > 1 else d
+        if not dists or dist < dists[-1] - 1e-9:
+            dists.append(dist)
+    stages = [goal + dist * u for dist in dists]
+
+    def at(pos):
+        return ikmod._hinted(problem, hint | {"magnet_position": list(pos)})
+
+    # the coupled equilibrium at the farthest stage, from the sequential one there
+    first = ikmod.with_inputs(at(stages[0]), hint["tensions"], hint["phi"], hint["magnet_direction"],
+                              stages[0], hint["insertion"])
+    fm_s, rep_s, _, _ = solve_forward(first, "sequential", refine=False)
+    st, nodes_s = structure_for(first, "coupled")
+    fm = get_model(st, first.solver.tolerance, first.solver.max_iterations)
+    pf = fm.parameters(first, nodes_s)
+    seq = fm_s.var.unpack(rep_s.x)
+    rep_f = fm.nlp.solve(fm.var.pack({k: x for k, x in seq.items() if k in fm.var.blocks}), pf, capped=False)
+    values = fm.var.unpack(rep_f.x)
+    n_c = fm.n_tube_rows
+    values |= {"ik_tension": list(hint["tensions"]), "ik_phi": [float(hint["phi"])],
+               "ik_magnet_direction": np.asarray(hint["magnet_direction"], float),
+               "ik_magnet_position": stages[0] / L, "ik_insertion": [float(hint["insertion"]) / L],
+               "ik_lambda": np.concatenate([rep_f.lam_g[:n_c], rep_f.lam_g[fm.eq_rows]])}
+    rep = None
+    for pos in stages:
+        held = at(pos)
+        if rep is None:
+            ikm, rep, inputs, p, _, sol = ikmod.solve_ik(held, goal, v, "coupled", free=free, initial=values,
+                                                         hold_magnet=True)
+        else:
+            ikm, rep, inputs, p, _, sol = ikmod.solve_ik(held, goal, v, "coupled", free=free, from_rep=rep,
+                                                         from_dir=v, hold_magnet=True)
+    final = at(stages[-1])
+    if "magnet-position" in free:  # released
+        ikm, rep, inputs, p, _, sol = ikmod.solve_ik(final, goal, v, "coupled", free=free, from_rep=rep, from_dir=v)
+    out = ikmod.attempt_result(final, goal, v, "coupled", free, ikm, rep, inputs, p, sol)
+    out["_rep"] = rep
+    return out
 
 
 def _not_tried(problem: Problem, v) -> dict:
@@ -183,14 +293,15 @@ def _entry(plane: str, angle: float, v, out: dict, seconds: float) -> dict:
          "tube_tip": fwd.get("tube_tip"), "centerline": fwd.get("centerline"),
          "warnings": out.get("warnings", []), "start": out.get("start"),
          "seconds": float(seconds), "family_end": None,
-         "solver_status": (out.get("solver") or {}).get("status"), "second_look": None}
+         "solver_status": (out.get("solver") or {}).get("status"), "second_look": None, "seed": None}
     return e
 
 
 def solve_circle(problem: Problem, target, plane: str, directions: int, model: str = "sequential",
                  free=None, *, max_cold: int = 2, both_ways: bool = True,
                  mirrors: bool = True, second_look_on: bool = False,
-                 cold_budget: float | None = None) -> list[dict]:
+                 cold_budget: float | None = None, seed_model: str | None = "sequential",
+                 seed_cold: bool = False) -> list[dict]:
     """Solve K approach directions around one plane's circle at ``target`` (one task).
 
     Parameters
@@ -219,16 +330,31 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         the first direction's) are tried; the continuation and mirror starts still are. The
         directions left are reported with the closest pose found and "cold starts skipped:
         budget spent" in their reason (for the slow coupled model).
+    seed_model : {"sequential", None}
+        For ``model="coupled"`` only: first solve the same circle on the sequential model
+        (the same options; it differs from the coupled one only by the chain's load on the
+        tube, paper section III), then start every coupled direction from that circle's
+        entry at the same angle (`seed_hint`: its inputs, met or, when unmet, its closest
+        pose) before any ranked cold start; ``None``: no seed. See `SEEDED` below and
+        docs/dexterity.md, "Coupled circles seeded from the sequential one".
+    seed_cold : bool
+        With a seed: also try the ranked coupled cold starts at directions the seed did
+        not meet (off by default: the seed circle already tried them on the sequential
+        model, and a coupled cold start costs minutes). Directions without a seed pose
+        (its cold starts skipped by the budget) get them either way.
 
     Returns
     -------
     list of dict
         One entry of dexterity.json's "directions" per angle, in angle order (m, rad, N);
         ``family_end`` says, for a solved entry whose neighbour is not on its family, why
-        the continuation stopped there.
+        the continuation stopped there; ``seed`` (null without a seed) the sequential seed
+        entry at that angle (`seed_summary`).
     """
     if model not in ("sequential", "coupled"):
         raise ProblemError(f"dexterity: --model must be sequential or coupled, got {model!r}")
+    if seed_model not in (None, "sequential"):
+        raise ProblemError(f"dexterity: seed_model must be 'sequential' or None, got {seed_model!r}")
     if not isinstance(directions, int | np.integer) or directions < 1:
         raise ProblemError(f"dexterity: --directions must be a positive integer, got {directions!r}")
     free = ikmod.parse_free(free)
@@ -236,6 +362,15 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
     if goal.shape != (3,) or not np.all(np.isfinite(goal)):
         raise ProblemError("dexterity: --target needs three finite numbers (m)")
     K = int(directions)
+    seeds: list[dict | None] = [None] * K
+    seed_entries: list[dict] | None = None
+    if model == "coupled" and seed_model is not None:
+        seed_entries = solve_circle(problem, goal, plane, K, seed_model, free, max_cold=max_cold,
+                                    both_ways=both_ways, mirrors=mirrors, cold_budget=cold_budget,
+                                    seed_model=None)
+        seeds = [seed_hint(problem, e) for e in seed_entries]
+        LOG.info("%s seed of the coupled %s circle: %d/%d met (%.1f s)", seed_model, plane,
+                 sum(e["status"] == "solved" for e in seed_entries), K, sum(e["seconds"] for e in seed_entries))
     angles = [2 * math.pi * k / K for k in range(K)]
     vs = [direction_of(plane, a) for a in angles]
     best: list[dict | None] = [None] * K
@@ -326,16 +461,20 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         # sweep 1: a_0, a_1, ...: continued from the previous direction's IK point (met or
         # not, as long as the IK converged there: a family may pass through saddles and
         # become stable again); cold only where there is nothing to continue from
+        # with a seed (coupled), every direction also starts from its seed entry when the
+        # continuation does not meet it, and the seed takes the place of the ranked cold
+        # starts (they follow only with seed_cold, or where there is no seed pose)
         for k in range(K):
             t0 = time.perf_counter()
             src = through(k - 1)
-            if not src and k > 0 and cold_budget is not None and t0 - t_circle > cold_budget:
+            hints = [seeds[k]] if seeds[k] is not None else []
+            if not src and not hints and k > 0 and cold_budget is not None and t0 - t_circle > cold_budget:
                 skipped.add(k)
                 continue
-            out, st = solve_direction(problem, goal, vs[k], model, free, neighbours=src,
-                                      max_cold=0 if src else max(1, max_cold))
+            out, st = solve_direction(problem, goal, vs[k], model, free, neighbours=src, hints=hints,
+                                      max_cold=0 if src or hints else max(1, max_cold))
             record(k, out, st, time.perf_counter() - t0)
-            cold_done[k] = not src
+            cold_done[k] = (not src and not hints) or bool(hints and not seed_cold)
         for _ in range(2):  # sweeps the other way (and again if the mirrors found more)
             changed = False
             if both_ways:
@@ -385,6 +524,11 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         e["attempts"] = tried[k]
         if k in skipped and e["status"] != "solved":
             e["reason"] = "; ".join(filter(None, [e["reason"], f"cold starts skipped: budget {cold_budget:g} s spent"]))
+        if seed_entries is not None:
+            e["seed"] = seed_summary(seed_entries[k])
+            if e["status"] != "solved" and seeds[k] is not None and not seed_cold and k not in skipped:
+                e["reason"] = "; ".join(filter(None, [e["reason"], "ranked cold starts not tried: seeded from the "
+                                                      f"{seed_model} circle (seed_cold)"]))
         entries.append(e)
     if second_look_on:
         with ipopt_print_level(problem.solver.print_level):
@@ -605,6 +749,7 @@ def second_look(problem: Problem, target, entries: list[dict], model: str, free,
         if found is not None:
             new = _entry(plane, e["angle"], v, found, e["seconds"] + seconds)
             new["attempts"] = list(e.get("attempts") or []) + attempts
+            new["seed"] = e.get("seed")
             entries[k].clear()
             entries[k].update(new)
             solved[k] = True
@@ -655,7 +800,10 @@ def circle_summary(entries: list[dict]) -> dict:
         a, b = entries[k], entries[(k + 1) % K]
         if a["status"] == b["status"] == "solved" and a["family"] != b["family"] and K > 1:
             switches.append({"between": [a["angle"], b["angle"]], "families": [a["family"], b["family"]]})
-    return {"requested": K, "met": len(met), "met_by_family": fams, "switches": switches}
+    out = {"requested": K, "met": len(met), "met_by_family": fams, "switches": switches}
+    if entries and all(e.get("seed") is not None for e in entries):  # a seeded coupled circle
+        out["seed_met"] = sum(e["seed"]["status"] == "solved" for e in entries)
+    return out
 
 
 # ---------------------------------------------------------------------- the command's document
@@ -718,5 +866,6 @@ class DexterityResult(Result):
             fams = ", ".join(f"{k}: {n}" for k, n in sorted(s["met_by_family"].items())) or "none"
             sw = "; ".join(f"{math.degrees(a):.1f}-{math.degrees(b):.1f} deg" for a, b in
                            (x["between"] for x in s["switches"])) or "none"
-            lines.append(f"  {pl}: {s['met']}/{s['requested']} met ({fams}); family switches: {sw}")
+            seed = f"; sequential seed {s['seed_met']}/{s['requested']} met" if "seed_met" in s else ""
+            lines.append(f"  {pl}: {s['met']}/{s['requested']} met ({fams}); family switches: {sw}{seed}")
         return "\n".join(lines)
