@@ -214,9 +214,10 @@ def _seeded_coupled(problem: Problem, goal, v, free: frozenset[str], hint: dict)
     the line through its seed position, the coupled forward statics is solved there from the
     sequential state (the load is small there), the coupled IK (the magnet held) is solved
     from that equilibrium, and then warm (`ik.solve_ik`'s ``from_rep``) at each nearer
-    magnet distance back to the seed's; finally the magnet is released (when it is free).
-    Every stage's IK point meets the goal as well as it can (a least-squares objective), so
-    a stage need not meet it. Returns the attempt (`ik.attempt_result`) of the last stage.
+    magnet distance back to the seed's. With the magnet free, it is released at each stage
+    (farthest first) and the first released pose that is met (stable, within 0.1 mm and 0.5
+    deg) is returned; else the best attempt (`ik.attempt_result`). Every stage's IK point
+    meets the goal as well as it can (a least-squares objective), so a stage need not.
     """
     from .statics import get_model, solve_forward, structure_for
 
@@ -251,8 +252,8 @@ def _seeded_coupled(problem: Problem, goal, v, free: frozenset[str], hint: dict)
                "ik_magnet_direction": np.asarray(hint["magnet_direction"], float),
                "ik_magnet_position": stages[0] / L, "ik_insertion": [float(hint["insertion"]) / L],
                "ik_lambda": np.concatenate([rep_f.lam_g[:n_c], rep_f.lam_g[fm.eq_rows]])}
-    rep = None
-    for pos in stages:
+    rep, best = None, None
+    for j, pos in enumerate(stages):
         held = at(pos)
         if rep is None:
             ikm, rep, inputs, p, _, sol = ikmod.solve_ik(held, goal, v, "coupled", free=free, initial=values,
@@ -260,12 +261,19 @@ def _seeded_coupled(problem: Problem, goal, v, free: frozenset[str], hint: dict)
         else:
             ikm, rep, inputs, p, _, sol = ikmod.solve_ik(held, goal, v, "coupled", free=free, from_rep=rep,
                                                          from_dir=v, hold_magnet=True)
-    final = at(stages[-1])
-    if "magnet-position" in free:  # released
-        ikm, rep, inputs, p, _, sol = ikmod.solve_ik(final, goal, v, "coupled", free=free, from_rep=rep, from_dir=v)
-    out = ikmod.attempt_result(final, goal, v, "coupled", free, ikm, rep, inputs, p, sol)
-    out["_rep"] = rep
-    return out
+        if "magnet-position" in free:  # released from this stage: the farthest met one is kept
+            ikm, rel, inputs, p, _, sol = ikmod.solve_ik(held, goal, v, "coupled", free=free, from_rep=rep,
+                                                         from_dir=v)
+            out = ikmod.attempt_result(held, goal, v, "coupled", free, ikm, rel, inputs, p, sol) | {"_rep": rel}
+        elif j == len(stages) - 1:
+            out = ikmod.attempt_result(held, goal, v, "coupled", free, ikm, rep, inputs, p, sol) | {"_rep": rep}
+        else:
+            continue
+        if _better(out, best):
+            best = out
+        if best["status"] == "solved":
+            break
+    return best
 
 
 def _not_tried(problem: Problem, v) -> dict:

@@ -499,3 +499,87 @@ def test_circle_continues_through_a_saddle_before_any_cold_start(monkeypatch):
     entries = ds.solve_circle(p, [0.025, 0.0, 0.110], "front", K, "sequential", free, cold_budget=0.0)
     assert (1, "cold") not in calls and calls[0] == (0, "cold")
     assert entries[1]["status"] == "unreachable" and "budget 0 s spent" in entries[1]["reason"]
+
+
+# ---------------------------------------------------------------------- coupled circles seeded from the sequential one
+def test_seed_hint_takes_a_sequential_entrys_inputs():
+    """A met entry's inputs (and an unmet one's closest pose) become the coupled start, labelled;
+    an entry no start reached (no pose) gives none."""
+    p = load_problem(PROBLEMS / "dexterity.toml")
+    e = {"status": "solved", "start": "cold", "tip": [0.025, 0.0, 0.11], "tendon_tensions": [2.5],
+         "base_rotation": 0.4, "insertion": 0.012, "extended_balls": 3,
+         "magnet": {"position": [0.06, -0.01, 0.12], "direction": [1.0, 0.0, 0.0]}}
+    h = ds.seed_hint(p, e)
+    assert h == {"tensions": [2.5], "phi": 0.4, "insertion": 0.012, "extended_balls": 3,
+                 "magnet_position": [0.06, -0.01, 0.12], "magnet_direction": [1.0, 0.0, 0.0],
+                 "label": "sequential seed (met)"}
+    assert ds.seed_hint(p, e | {"status": "unreachable"})["label"] == "sequential seed (unmet: its closest pose)"
+    assert ds.seed_hint(p, ds._not_tried(p, [1.0, 0.0, 0.0])) is None
+
+
+def test_coupled_circle_is_seeded_from_the_sequential_circle(monkeypatch):
+    """Stubbed solver, K = 4: the sequential circle is solved first (same options); each coupled
+    direction gets its seed entry's inputs as a hint after the continuation and before any
+    ranked cold start; no ranked coupled cold start is tried where a seed exists (unless
+    seed_cold); the entries carry the seed and the summary its met count; seed_model=None and
+    the sequential model itself are not seeded."""
+    from types import SimpleNamespace
+
+    p = load_problem(PROBLEMS / "dexterity.toml")
+    free = parse_free(ALL + ",magnet-position")
+    K = 4
+    calls = []
+
+    def out_for(v, status, stable, start, tension):
+        return {"status": status, "reason": None if status == "solved" else "stub",
+                "forward": {"status": "solved", "stable": stable}, "_rep": SimpleNamespace(success=True),
+                "direction": list(v), "extended_balls": 4, "position_error": 0.0 if status == "solved" else 0.01,
+                "direction_error": 0.0, "start": start, "tendon_tensions": [tension], "base_rotation": 0.0,
+                "insertion": 0.01, "magnet": {"position": [0.05, 0.0, 0.2], "direction": [0.0, 1.0, 0.0]},
+                "magnet_clearance": 0.02, "tip": [0.025, 0.0, 0.11], "tip_direction": list(v), "stable": stable,
+                "family": "chain_up", "warnings": [], "solver": {"status": "Solve_Succeeded", "iterations": 5},
+                "free": sorted(free), "goal": [0.025, 0.0, 0.11]}
+
+    def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
+        k = int(round(math.degrees(math.atan2(v[1], v[0])) / 90.0)) % K
+        calls.append((model, k, "continuation" if neighbours else "", [h.get("label") for h in hints], max_cold))
+        if model == "sequential":  # every direction met, 180 deg only cold; tension = 1 + k marks the seed
+            ok = k != 2 or max_cold > 0
+            return out_for(v, "solved" if ok else "unreachable", True, "seq", 1.0 + k), []
+        seeded = [h for h in hints if h.get("label", "").startswith(ds.SEEDED)]
+        if seeded and k in (0, 2):  # the coupled IK meets 0 and 180 deg from their seeds only
+            assert seeded[0]["tensions"] == [1.0 + k]
+            return out_for(v, "solved", True, seeded[0]["label"], 9.0), []
+        return out_for(v, "unreachable", False, "x", 9.0), []
+
+    monkeypatch.setattr(ds, "solve_direction", fake)
+    target = [0.025, 0.0, 0.110]
+    entries = ds.solve_circle(p, target, "front", K, "coupled", free)
+    seq = [c for c in calls if c[0] == "sequential"]
+    cpl = [c for c in calls if c[0] == "coupled"]
+    assert calls.index(cpl[0]) > calls.index(seq[-1])  # the seed circle first
+    first = cpl[:K]  # sweep 1: direction k with its seed hint; never a ranked cold start
+    assert [c[1] for c in first] == list(range(K))
+    assert all(c[3] == ["sequential seed (met)"] and c[4] == 0 for c in first)
+    assert first[0][2] == "" and all(c[2] == "continuation" for c in first[1:])
+    assert not any(c[4] > 0 for c in cpl)
+    assert [e["status"] for e in entries] == ["solved", "unreachable", "solved", "unreachable"]
+    assert entries[0]["start"] == entries[2]["start"] == "sequential seed (met)"
+    assert all(e["seed"]["model"] == "sequential" and e["seed"]["status"] == "solved" for e in entries)
+    assert "ranked cold starts not tried: seeded" in entries[1]["reason"]
+    s = ds.circle_summary(entries)
+    assert s["met"] == 2 and s["seed_met"] == K
+    # seed_cold: the ranked coupled cold starts follow at the unmet directions
+    calls.clear()
+    ds.solve_circle(p, target, "front", K, "coupled", free, seed_cold=True)
+    assert {c[1] for c in calls if c[0] == "coupled" and c[4] > 0} == {1, 3}
+    # no seed: no sequential solve, no seed hint, the ranked cold start at the first direction
+    calls.clear()
+    plain = ds.solve_circle(p, target, "front", K, "coupled", free, seed_model=None)
+    assert all(c[0] == "coupled" and not c[3] for c in calls) and calls[0][4] > 0
+    assert all(e["seed"] is None for e in plain) and "seed_met" not in ds.circle_summary(plain)
+    calls.clear()
+    ds.solve_circle(p, target, "front", K, "sequential", free)
+    assert all(c[0] == "sequential" for c in calls)
+    with pytest.raises(ProblemError, match="seed_model"):
+        ds.solve_circle(p, target, "front", K, "coupled", free, seed_model="closed-form")
