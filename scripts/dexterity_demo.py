@@ -12,6 +12,9 @@ magnet placed too), ``no-insertion``, ``no-extension``, ``magnet-fixed``. Each (
 plane) is written as soon as it is done, out/dexterity/<model>_<set>_<plane>.json (a
 dexterity.json of one plane), and both planes merged into <model>_<set>.json; with
 ``--figure`` the merged document of ``all`` is drawn to docs/dexterity_<model>.png.
+Coupled circles are seeded from the sequential circle (``--seed-model none`` switches it
+off, ``--seed-cold`` adds the ranked coupled cold starts where the seed is unmet);
+``--nodes N`` sets solver.nodes (the workspace maps use 10).
 ``--second-look`` runs `dexterity_search.second_look` on the unmet directions.
 ``--second-look-of FILE`` re-examines an existing dexterity.json instead of solving.
 
@@ -27,6 +30,7 @@ import json
 import logging
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import hybrid_casadi as hc
@@ -144,6 +148,11 @@ def main(argv=None) -> None:
     ap.add_argument("--max-cold", type=int, default=2, help="ranked cold candidates per unmet direction")
     ap.add_argument("--cold-budget", type=float, default=None, metavar="S",
                     help="seconds per circle after which no more ranked cold starts (coupled)")
+    ap.add_argument("--seed-model", default="sequential", choices=("sequential", "none"),
+                    help="coupled circles: seed every direction from the sequential circle (default), or not")
+    ap.add_argument("--seed-cold", action="store_true",
+                    help="seeded coupled circles: also the ranked cold starts where the seed is unmet")
+    ap.add_argument("--nodes", type=int, default=None, help="solver.nodes (collocation intervals; file: 20)")
     ap.add_argument("--second-look", action="store_true", help="second_look at the unmet directions")
     ap.add_argument("--second-look-of", default=None, metavar="JSON", help="re-examine a dexterity.json")
     ap.add_argument("--figure", action="store_true", help="draw docs/dexterity_<model>.png from the set 'all'")
@@ -163,6 +172,8 @@ def main(argv=None) -> None:
         return
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")  # progress on stderr
     problem = hc.load_problem(args.problem)
+    if args.nodes is not None:
+        problem = replace(problem, solver=replace(problem.solver, nodes=args.nodes))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.second_look_of:
@@ -183,7 +194,9 @@ def main(argv=None) -> None:
             for pl in [p.strip() for p in args.planes.split(",") if p.strip()]:
                 r = hc.dexterity(problem, TARGET, plane=pl, directions=args.directions, model=model,
                                  free=SETS[name], max_cold=args.max_cold, second_look_on=args.second_look,
-                                 cold_budget=args.cold_budget)
+                                 cold_budget=args.cold_budget,
+                                 seed_model=None if args.seed_model == "none" else args.seed_model,
+                                 seed_cold=args.seed_cold)
                 write_json(out / f"{model}_{name}_{pl}.json", r.data)
                 docs.append(r.data)
                 print(line(name, model, r.data), flush=True)

@@ -583,3 +583,35 @@ def test_coupled_circle_is_seeded_from_the_sequential_circle(monkeypatch):
     assert all(c[0] == "sequential" for c in calls)
     with pytest.raises(ProblemError, match="seed_model"):
         ds.solve_circle(p, target, "front", K, "coupled", free, seed_model="closed-form")
+
+
+@pytest.mark.slow
+def test_coupled_circle_seeded_meets_at_least_as_many_and_round_trips():
+    """problems/dexterity.toml (every input free, exact field) on 8 intervals, K = 4 front-view
+    directions, one ranked cold candidate and the cold-start budget spent after the first
+    direction (both runs alike): the coupled circle seeded from the sequential one meets at
+    least as many directions as without the seed, and at least one; the seeded starts are
+    labelled; every met entry is stable within 0.1 mm / 0.5 deg with the clearance held, and
+    an independent cold coupled forward solve at its reported inputs reproduces the tip."""
+    p = load_problem(PROBLEMS / "dexterity.toml")
+    p = replace(p, solver=replace(p.solver, nodes=8))
+    free = ALL + ",magnet-position"
+    target = [0.025, 0.0, 0.110]
+    opts = {"max_cold": 1, "cold_budget": 0.0}
+    seeded = ds.solve_circle(p, target, "front", 4, "coupled", free, **opts)
+    plain = ds.solve_circle(p, target, "front", 4, "coupled", free, seed_model=None, **opts)
+    met = [e for e in seeded if e["status"] == "solved"]
+    n_plain = sum(e["status"] == "solved" for e in plain)
+    assert len(met) >= max(1, n_plain), ([e["reason"] for e in seeded], n_plain)
+    assert all(e["seed"]["model"] == "sequential" for e in seeded)
+    assert any(e["start"].startswith(ds.SEEDED) for e in met)
+    goal = np.asarray(target)
+    for e in met:
+        assert e["position_error"] < POS_TOL and e["direction_error"] < DIR_TOL and e["stable"] is True
+        assert e["magnet_clearance"] >= p.ik.magnet_clearance - 1e-6
+        f = forward_result(with_inputs(p, e["tendon_tensions"], e["base_rotation"], e["magnet"]["direction"],
+                                       e["magnet"]["position"], e["insertion"], e["extended_balls"]), "coupled")
+        assert f["status"] == "solved" and f["stable"] is True, (e["angle"], f.get("reason"))
+        assert np.linalg.norm(np.asarray(f["tip"]) - goal) < POS_TOL
+        tip_dir = np.asarray(f["tip_direction"])
+        assert math.acos(float(np.clip(tip_dir @ np.asarray(e["direction"]), -1, 1))) < DIR_TOL
