@@ -592,7 +592,8 @@ def test_coupled_circle_seeded_meets_at_least_as_many_and_round_trips():
     direction (both runs alike): the coupled circle seeded from the sequential one meets at
     least as many directions as without the seed, and at least one; the seeded starts are
     labelled; every met entry is stable within 0.1 mm / 0.5 deg with the clearance held, and
-    an independent cold coupled forward solve at its reported inputs reproduces the tip."""
+    an independent cold coupled forward solve at its reported inputs reproduces the tip
+    (6 min on this machine, 2026-12-15)."""
     p = load_problem(PROBLEMS / "dexterity.toml")
     p = replace(p, solver=replace(p.solver, nodes=8))
     free = ALL + ",magnet-position"
