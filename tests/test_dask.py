@@ -230,7 +230,7 @@ def test_mechanics_workspace_on_cluster_matches_serial_and_builds_once(cluster, 
     direction): the same statuses and errors on the cluster as serially; each worker
     compiles its NLPs only once."""
     p = hc.load_problem(PAPER, ["solver.nodes=6"])
-    kw = {"r_values": [0.025], "directions": 4, "max_cold": 1}
+    kw = {"r_values": [0.025], "directions": 4, "max_cold": 1, "cold_directions": None}  # every direction tried
     serial = mw.compute(p, "sequential", engine=SerialEngine(), **kw)
     dask = mw.compute(p, "sequential", engine=cluster, out=tmp_path, **kw)
     _same_points(serial, dask)

@@ -178,6 +178,13 @@ class DaskEngine(Engine):
             raise
         self.workers = self._count_workers(int(workers))
 
+    def _count_threads(self) -> int:
+        """Worker threads of the cluster now (the tasks kept in flight by `run`)."""
+        try:
+            return int(sum(self.client.nthreads().values())) or self.workers
+        except Exception:  # noqa: BLE001
+            return self.workers
+
     def _count_workers(self, default: int) -> int:
         try:
             return max(1, len(self.client.scheduler_info().get("workers", {})))
@@ -189,23 +196,44 @@ class DaskEngine(Engine):
         return self.client.run(os.getpid)
 
     def run(self, fn, tasks, on_error: ErrorHandler = _default_error):
+        """Greedy list scheduling in the given order: at most one task per worker thread is
+        on the cluster at a time, and the next is submitted when one finishes. (Submitting
+        all at once lets the scheduler queue two tasks on one worker before any has run; with
+        circles of 5-180 s it put the two longest on the same worker: 2 workers 1.06x serial
+        on six circles whose best split is 1.78x.) Retries of a failed task (a dead worker
+        included) stay Dask's."""
         from distributed import as_completed
 
         token = uuid.uuid4().hex[:8]
         keys: dict = {}
         futures = []
-        for key, args in tasks:
+        pending = iter(tasks)
+        slots = max(1, self._count_threads())
+
+        def submit_next() -> bool:
+            item = next(pending, None)
+            if item is None:
+                return False
+            key, args = item
             fut = self.client.submit(fn, *args, key=f"{key}-{token}", pure=False, retries=self.retries)
             keys[fut.key] = key
             futures.append(fut)
+            done.add(fut)
+            return True
+
+        done = as_completed()
+        for _ in range(slots):
+            if not submit_next():
+                break
         try:
-            for fut in as_completed(futures):
+            for fut in done:
                 key = keys[fut.key]
                 try:
                     result = fut.result()
                 except Exception as exc:  # noqa: BLE001 - KilledWorker, the task's own error
                     result = on_error(key, _one_line(f"{type(exc).__name__}: {exc}"))
                 fut.release()
+                submit_next()
                 yield key, result
         finally:
             for fut in futures:  # an interrupted run leaves nothing queued on the cluster
