@@ -455,13 +455,27 @@ def test_second_look_starts_order_and_replacement(monkeypatch):
         assert sl["attempts"] and sl["attempts"][-1]["start"].startswith("second look: cold rank 3")
 
 
+def _stub_attempt(v, status, stable, start, free) -> dict:
+    """An IK attempt as `dexterity_search.solve_direction` returns it, for the stubbed-solver
+    tests of the circle search (converged IK point, forward re-solve solved; met or a saddle)."""
+    from types import SimpleNamespace
+
+    return {"status": status, "reason": None if status == "solved" else "saddle",
+            "forward": {"status": "solved", "stable": stable}, "_rep": SimpleNamespace(success=True),
+            "direction": list(v), "extended_balls": 4, "position_error": 0.0, "direction_error": 0.0,
+            "start": start, "tendon_tensions": [1.0], "base_rotation": 0.0, "insertion": 0.01,
+            "magnet": {"position": [0.05, 0.0, 0.2], "direction": [0.0, 1.0, 0.0]}, "magnet_clearance": 0.02,
+            "tip": [0.025, 0.0, 0.11], "tip_direction": list(v), "stable": stable, "family": "chain_up",
+            "warnings": [], "solver": {"status": "Solve_Succeeded", "iterations": 5}, "free": sorted(free),
+            "goal": [0.025, 0.0, 0.11]}
+
+
 def test_circle_continues_through_a_saddle_before_any_cold_start(monkeypatch):
     """The circle's first sweep continues from the previous direction's converged IK point
     even when that point was not met (a saddle): a family may pass through unstable poses and
     become stable again, and a continuation step costs a fraction of a cold start. Stubbed
     solver: 0 deg is met cold, 60 deg only at a saddle, 120..300 deg by continuation; the
     cold starts go to 0 deg first and to 60 deg only after every continuation (not to 120)."""
-    from types import SimpleNamespace
 
     p = load_problem(PROBLEMS / "dexterity.toml")
     free = parse_free(ALL + ",magnet-position")
@@ -469,14 +483,7 @@ def test_circle_continues_through_a_saddle_before_any_cold_start(monkeypatch):
     calls = []
 
     def out_for(v, status, stable, src):
-        return {"status": status, "reason": None if status == "solved" else "saddle",
-                "forward": {"status": "solved", "stable": stable}, "_rep": SimpleNamespace(success=True),
-                "direction": list(v), "extended_balls": 4, "position_error": 0.0, "direction_error": 0.0,
-                "start": src, "tendon_tensions": [1.0], "base_rotation": 0.0, "insertion": 0.01,
-                "magnet": {"position": [0.05, 0.0, 0.2], "direction": [0.0, 1.0, 0.0]}, "magnet_clearance": 0.02,
-                "tip": [0.025, 0.0, 0.11], "tip_direction": list(v), "stable": stable, "family": "chain_up",
-                "warnings": [], "solver": {"status": "Solve_Succeeded", "iterations": 5}, "free": sorted(free),
-                "goal": [0.025, 0.0, 0.11]}
+        return _stub_attempt(v, status, stable, src, free)
 
     def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
         k = int(round(math.degrees(math.atan2(v[1], v[0])) / 60.0)) % K
@@ -624,7 +631,6 @@ def test_cold_directions_bounds_the_ranked_cold_starts_of_a_circle(monkeypatch):
     a circle get ranked cold starts, whatever the machine's speed: stubbed solver in which every
     direction but 0 deg is only ever a saddle, so each one asks for a cold start; with no cap
     all K get one, with a cap of 2 exactly two do and the rest say why they got none."""
-    from types import SimpleNamespace
 
     p = load_problem(PROBLEMS / "dexterity.toml")
     free = parse_free(ALL + ",magnet-position")
@@ -636,15 +642,7 @@ def test_cold_directions_bounds_the_ranked_cold_starts_of_a_circle(monkeypatch):
         kind = "continuation" if neighbours else ("hint" if hints else "cold")
         calls.append((k, kind))
         met = k == 0
-        out = {"status": "solved" if met else "unreachable", "reason": None if met else "saddle",
-               "forward": {"status": "solved", "stable": met}, "_rep": SimpleNamespace(success=True),
-               "direction": list(v), "extended_balls": 4, "position_error": 0.0, "direction_error": 0.0,
-               "start": kind, "tendon_tensions": [1.0], "base_rotation": 0.0, "insertion": 0.01,
-               "magnet": {"position": [0.05, 0.0, 0.2], "direction": [0.0, 1.0, 0.0]}, "magnet_clearance": 0.02,
-               "tip": [0.025, 0.0, 0.11], "tip_direction": list(v), "stable": met, "family": "chain_up",
-               "warnings": [], "solver": {"status": "Solve_Succeeded", "iterations": 5}, "free": sorted(free),
-               "goal": [0.025, 0.0, 0.11]}
-        return out, []
+        return _stub_attempt(v, "solved" if met else "unreachable", met, kind, free), []
 
     monkeypatch.setattr(ds, "solve_direction", fake)
     target = [0.025, 0.0, 0.110]
