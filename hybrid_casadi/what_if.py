@@ -82,14 +82,15 @@ def default_relaxations() -> list[Relaxation]:
     return [_field(1.5), _field(2.0), _closer(), _more_balls(3), _tension(2.0)]
 
 
-def start_of(entry: dict) -> dict | None:
-    """The closest pose of a dexterity.json entry as IK start inputs (None: no pose)."""
-    m = entry.get("magnet") or {}
-    if entry.get("tendon_tensions") is None or m.get("position") is None or m.get("direction") is None:
-        return None
-    return {"tensions": list(entry["tendon_tensions"]), "phi": float(entry["base_rotation"]),
-            "insertion": float(entry.get("insertion") or 0.0), "extended_balls": int(entry["extended_balls"]),
-            "magnet_position": list(m["position"]), "magnet_direction": list(m["direction"])}
+def start_of(problem: Problem, entry: dict) -> dict | None:
+    """The closest pose of a dexterity.json entry as IK start inputs (None: no pose), the
+    same inputs a coupled circle's sequential seed gives (`dexterity_search.seed_hint`)."""
+    from .dexterity_search import seed_hint
+
+    hint = seed_hint(problem, entry)
+    if hint is not None:
+        hint.pop("label")
+    return hint
 
 
 def what_it_would_take(problem: Problem, target, entry: dict, model: str = "sequential", free=None,
@@ -132,7 +133,7 @@ def what_it_would_take(problem: Problem, target, entry: dict, model: str = "sequ
     from . import ik as ikmod
     from .dexterity_search import solve_direction
 
-    start = start_of(entry)
+    start = start_of(problem, entry)
     if start is None:
         return []
     free_set = ikmod.parse_free(free)
