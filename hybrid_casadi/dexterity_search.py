@@ -442,6 +442,23 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
 
     mirrored: set = set()
 
+    continued: set[tuple[int, int]] = set()  # (direction, id of the start's IK point) tried
+    kept_alive: list = []  # the IK points of `continued` (their ids stay theirs)
+
+    def untried(k, srcs):
+        """The continuation starts in ``srcs`` not yet tried at direction k: the warm IK from
+        the same IK point to the same goal is deterministic, so a repeat (a later sweep, the
+        other way round, a spread) would only redo the same IPOPT iterations (in the 2026-12-15
+        map 314 of 1097 attempts were repeats)."""
+        fresh = []
+        for s in srcs:
+            key = (k % K, id(s["_rep"]))
+            if key not in continued:
+                continued.add(key)
+                kept_alive.append(s["_rep"])
+                fresh.append(s)
+        return fresh
+
     def gap(k):
         """Steps from direction k to the nearest solved direction (K when none is)."""
         d = [min((k - j) % K, (j - k) % K) for j in range(K) if solved(j)]
@@ -452,10 +469,12 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         for side in (+1, -1):
             j = k
             while not solved((j + side) % K) and (j + side) % K != k and through(j):
+                src = untried(j + side, through(j))
                 j = (j + side) % K
+                if not src:
+                    continue
                 t0 = time.perf_counter()
-                out, st = solve_direction(problem, goal, vs[j], model, free, neighbours=through((j - side) % K),
-                                          max_cold=0)
+                out, st = solve_direction(problem, goal, vs[j], model, free, neighbours=src, max_cold=0)
                 record(j, out, st, time.perf_counter() - t0)
 
     def sweep(order, side) -> bool:
@@ -464,7 +483,7 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         for k in order:
             if solved(k):
                 continue
-            src = through(k + side)
+            src = untried(k, through(k + side))
             if not src:
                 continue
             t0 = time.perf_counter()
@@ -496,7 +515,7 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         # starts (they follow only with seed_cold, or where there is no seed pose)
         for k in range(K):
             t0 = time.perf_counter()
-            src = through(k - 1)
+            src = untried(k, through(k - 1))
             hints = [seeds[k]] if seeds[k] is not None else []
             why = out_of_cold() if not src and not hints and k > 0 else None
             if why:

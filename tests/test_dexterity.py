@@ -508,6 +508,39 @@ def test_circle_continues_through_a_saddle_before_any_cold_start(monkeypatch):
     assert entries[1]["status"] == "unreachable" and "budget 0 s spent" in entries[1]["reason"]
 
 
+def test_circle_never_repeats_a_continuation_from_the_same_ik_point(monkeypatch):
+    """A warm IK from the same IK point to the same goal is deterministic, so the circle's
+    sweeps (forwards, backwards, forwards again, the spreads from new solutions) try each
+    (direction, start point) pair once. Stubbed solver: only 0 deg is met, every other
+    direction converges to a saddle from anywhere (a fresh IK point each time); recorded: the
+    start points handed to every continuation (kept alive, so their ids stay theirs)."""
+
+    p = load_problem(PROBLEMS / "dexterity.toml")
+    free = parse_free(ALL + ",magnet-position")
+    K = 6
+    pairs, alive = [], []
+
+    def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
+        k = int(round(math.degrees(math.atan2(v[1], v[0])) / 60.0)) % K
+        for nb in neighbours:
+            pairs.append((k, id(nb["_rep"])))
+            alive.append(nb["_rep"])
+        kind = "continuation" if neighbours else ("hint" if hints else "cold")
+        met = k == 0 and kind == "cold"
+        out = _stub_attempt(v, "solved" if met else "unreachable", met, kind, free)
+        return out, [(0.0, out)] if neighbours else []
+
+    monkeypatch.setattr(ds, "solve_direction", fake)
+    entries = ds.solve_circle(p, [0.025, 0.0, 0.110], "front", K, "sequential", free, mirrors=False,
+                              cold_directions=1)
+    assert [e["status"] for e in entries] == ["solved"] + ["unreachable"] * (K - 1)
+    assert pairs, "the circle continued from its met direction"
+    assert len(pairs) == len(set(pairs)), "a continuation was repeated from the same IK point"
+    # every direction was still continued into from both neighbours' points (nothing skipped
+    # that had not been tried)
+    assert {k for k, _ in pairs} == set(range(1, K))
+
+
 # ---------------------------------------------------------------------- coupled circles seeded from the sequential one
 def test_seed_hint_takes_a_sequential_entrys_inputs():
     """A met entry's inputs (and an unmet one's closest pose) become the coupled start, labelled;
