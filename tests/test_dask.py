@@ -270,3 +270,32 @@ def test_killed_worker_loses_no_result(cluster, tmp_path):
         assert record["status"] == "solved", record.get("reason")
         assert np.allclose(record["tip"], serial[key]["tip"], atol=1e-9)
     assert killed not in cluster.worker_pids().values()  # it really died (a nanny restarted it)
+
+
+def test_workers_joining_a_running_cluster_get_tasks():
+    """A cluster that grows mid-run is used at once: a LocalCluster of 1 worker runs 0.6 s
+    sleep tasks; after the first result a second worker joins (`LocalCluster.scale`), and the
+    tasks submitted from then on run two at a time (their [start, end] intervals overlap, on
+    two processes). With the thread count taken only at the start, they would run one by one."""
+
+    def nap(i):
+        import os as _os
+        import time as _time
+
+        t0 = _time.time()
+        _time.sleep(0.6)
+        return {"i": i, "start": t0, "end": _time.time(), "pid": _os.getpid()}
+
+    with DaskEngine("local", 1) as engine:
+        engine.RECOUNT_SECONDS = 0.0  # count at every completion (the default throttles RPCs)
+        got = []
+        for _key, rec in engine.run(nap, [(f"t{i}", (i,)) for i in range(8)]):
+            got.append(rec)
+            if len(got) == 1:
+                engine.cluster.scale(2)
+                engine.client.wait_for_workers(2, timeout=60)
+    assert sorted(r["i"] for r in got) == list(range(8))
+    later = sorted(got[2:], key=lambda r: r["start"])
+    overlaps = [a for a, b in zip(later, later[1:], strict=False) if b["start"] < a["end"] - 0.1]
+    assert overlaps, "no two tasks ran at once after the second worker joined"
+    assert len({r["pid"] for r in later}) == 2

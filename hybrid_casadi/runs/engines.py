@@ -26,6 +26,7 @@ builds an NLP only the first time its structure is seen by that process.
 from __future__ import annotations
 
 import os
+import time
 import uuid
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
@@ -195,36 +196,44 @@ class DaskEngine(Engine):
         """``{worker address: process id}`` of the cluster's workers (``Client.run(os.getpid)``)."""
         return self.client.run(os.getpid)
 
+    RECOUNT_SECONDS = 1.0
+    """s: the cluster's worker threads are counted again at most this often (`run`)."""
+
     def run(self, fn, tasks, on_error: ErrorHandler = _default_error):
         """Greedy list scheduling in the given order: at most one task per worker thread is
         on the cluster at a time, and the next is submitted when one finishes. (Submitting
         all at once lets the scheduler queue two tasks on one worker before any has run; with
         circles of 5-180 s it put the two longest on the same worker: 2 workers 1.06x serial
-        on six circles whose best split is 1.78x.) Retries of a failed task (a dead worker
-        included) stay Dask's."""
+        on six circles whose best split is 1.78x.) The threads are counted again as tasks
+        finish (at most every `RECOUNT_SECONDS`), so workers that join a running cluster get
+        tasks from the next completion on, and a cluster that shrank is not over-filled.
+        Retries of a failed task (a dead worker included) stay Dask's."""
         from distributed import as_completed
 
         token = uuid.uuid4().hex[:8]
         keys: dict = {}
         futures = []
         pending = iter(tasks)
-        slots = max(1, self._count_threads())
+        in_flight = [0]
+        slots = [max(1, self._count_threads()), time.monotonic()]  # count, when counted
 
-        def submit_next() -> bool:
-            item = next(pending, None)
-            if item is None:
-                return False
-            key, args = item
-            fut = self.client.submit(fn, *args, key=f"{key}-{token}", pure=False, retries=self.retries)
-            keys[fut.key] = key
-            futures.append(fut)
-            done.add(fut)
-            return True
+        def fill() -> None:
+            """Submit tasks until every worker thread counted has one."""
+            if time.monotonic() - slots[1] >= self.RECOUNT_SECONDS:
+                slots[:] = [max(1, self._count_threads()), time.monotonic()]
+            while in_flight[0] < slots[0]:
+                item = next(pending, None)
+                if item is None:
+                    return
+                key, args = item
+                fut = self.client.submit(fn, *args, key=f"{key}-{token}", pure=False, retries=self.retries)
+                keys[fut.key] = key
+                futures.append(fut)
+                done.add(fut)
+                in_flight[0] += 1
 
         done = as_completed()
-        for _ in range(slots):
-            if not submit_next():
-                break
+        fill()
         try:
             for fut in done:
                 key = keys[fut.key]
@@ -233,7 +242,8 @@ class DaskEngine(Engine):
                 except Exception as exc:  # noqa: BLE001 - KilledWorker, the task's own error
                     result = on_error(key, _one_line(f"{type(exc).__name__}: {exc}"))
                 fut.release()
-                submit_next()
+                in_flight[0] -= 1
+                fill()
                 yield key, result
         finally:
             for fut in futures:  # an interrupted run leaves nothing queued on the cluster
