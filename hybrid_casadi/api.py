@@ -270,7 +270,7 @@ def dexterity(problem: Problem, target, plane: str = "both", directions: int = 2
 
 def workspace(problem: Problem, model: str = "closed-form", *, r_values=None, depths=None,
               directions: int = 24, free=None, scheduler: str | None = None, workers: int = 1,
-              out=None, force: bool = False):
+              out=None, force: bool = False, r_continuation: bool = True, cold_directions="default"):
     """The dexterous workspace: alpha_M(r), beta_M(r) (paper section IV, Fig. 3(c)).
 
     Parameters
@@ -286,6 +286,11 @@ def workspace(problem: Problem, model: str = "closed-form", *, r_values=None, de
         the closed form's range per r and plane, rad; r and depth in m).
     r_values, depths, directions, free, out, force
         As the ``workspace --model`` options (m; ``out`` the run directory, resumable).
+    r_continuation : bool
+        Each circle starts from its neighbour in r (default; False: ``--independent-circles``).
+    cold_directions : int or None
+        ``--cold-directions`` (default `hybrid_casadi.mech_workspace.DEFAULT_COLD_DIRECTIONS`;
+        None: every unmet direction).
 
     Examples
     --------
@@ -304,7 +309,9 @@ def workspace(problem: Problem, model: str = "closed-form", *, r_values=None, de
 
     with make_engine(scheduler, workers) as engine:
         doc = mech_workspace.compute(problem, model, r_values=r_values, depths=depths, directions=directions,
-                                     free=free, engine=engine, out=out, force=force)
+                                     free=free, engine=engine, out=out, force=force, r_continuation=r_continuation,
+                                     cold_directions=(mech_workspace.DEFAULT_COLD_DIRECTIONS
+                                                      if cold_directions == "default" else cold_directions))
     return Result(doc)
 
 

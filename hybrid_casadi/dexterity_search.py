@@ -142,7 +142,13 @@ SEEDED = "sequential seed"
 seed (met)" or "sequential seed (unmet: its closest pose)"."""
 
 
-def seed_hint(problem: Problem, entry: dict) -> dict | None:
+NEIGHBOUR = "neighbouring circle"
+"""The ``start`` of an attempt begun at the entry of the same angle of a finished circle at a
+nearby target (`solve_circle`'s ``neighbour_entries``: the workspace's continuation in r):
+"neighbouring circle (met)" or "neighbouring circle (unmet: its closest pose)"."""
+
+
+def seed_hint(problem: Problem, entry: dict, source: str = SEEDED) -> dict | None:
     """The start a sequential circle's entry gives the coupled IK at the same direction: its
     inputs (tensions N, phi rad, insertion m, extended balls, magnet pose m), as
     `solve_direction`'s ``hints`` take them; None for a direction no start reached (no pose).
@@ -158,7 +164,7 @@ def seed_hint(problem: Problem, entry: dict) -> dict | None:
     return {"tensions": list(entry["tendon_tensions"]), "phi": float(entry["base_rotation"]),
             "insertion": float(entry["insertion"]), "extended_balls": int(entry["extended_balls"]),
             "magnet_position": list(m["position"]), "magnet_direction": list(m["direction"]),
-            "label": f"{SEEDED} ({'met' if met else 'unmet: its closest pose'})"}
+            "label": f"{source} ({'met' if met else 'unmet: its closest pose'})"}
 
 
 def seed_summary(entry: dict) -> dict:
@@ -309,7 +315,8 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
                  free=None, *, max_cold: int = 2, both_ways: bool = True,
                  mirrors: bool = True, second_look_on: bool = False,
                  cold_budget: float | None = None, cold_directions: int | None = None,
-                 seed_model: str | None = "sequential", seed_cold: bool = False) -> list[dict]:
+                 seed_model: str | None = "sequential", seed_cold: bool = False,
+                 neighbour_entries: list[dict] | None = None) -> list[dict]:
     """Solve K approach directions around one plane's circle at ``target`` (one task).
 
     Parameters
@@ -357,6 +364,14 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         not meet (off by default: the seed circle already tried them on the sequential
         model, and a coupled cold start costs minutes). Directions without a seed pose
         (its cold starts skipped by the budget) get them either way.
+    neighbour_entries : list of dict, optional
+        The K entries of a finished circle of the same plane at a nearby target (the
+        mechanics workspace's continuation in r, `hybrid_casadi.mech_workspace.compute`):
+        each direction also starts from that circle's entry at the same angle (`seed_hint`:
+        its inputs, met or its closest pose; labelled `NEIGHBOUR`) when the continuation from
+        its neighbouring direction does not meet it, and so the circle's first direction is
+        not a ranked cold start; the ranked cold starts still follow where these starts fail
+        (within ``cold_directions``).
 
     Returns
     -------
@@ -388,6 +403,12 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         seeds = [seed_hint(problem, e) for e in seed_entries]
         LOG.info("%s seed of the coupled %s circle: %d/%d met (%.1f s)", seed_model, plane,
                  sum(e["status"] == "solved" for e in seed_entries), K, sum(e["seconds"] for e in seed_entries))
+    near: list[dict | None] = [None] * K
+    if neighbour_entries is not None:
+        if len(neighbour_entries) != K:
+            raise ProblemError(f"dexterity: neighbour_entries: {len(neighbour_entries)} entries for "
+                               f"{K} directions")
+        near = [seed_hint(problem, e, NEIGHBOUR) for e in neighbour_entries]
     angles = [2 * math.pi * k / K for k in range(K)]
     vs = [direction_of(plane, a) for a in angles]
     best: list[dict | None] = [None] * K
@@ -512,11 +533,13 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         # become stable again); cold only where there is nothing to continue from
         # with a seed (coupled), every direction also starts from its seed entry when the
         # continuation does not meet it, and the seed takes the place of the ranked cold
-        # starts (they follow only with seed_cold, or where there is no seed pose)
+        # starts (they follow only with seed_cold, or where there is no seed pose); a
+        # neighbouring circle's entry is one more start, after which the ranked cold starts
+        # still come (later, in the middle of the largest unmet gap first)
         for k in range(K):
             t0 = time.perf_counter()
             src = untried(k, through(k - 1))
-            hints = [seeds[k]] if seeds[k] is not None else []
+            hints = [h for h in (seeds[k], near[k]) if h is not None]
             why = out_of_cold() if not src and not hints and k > 0 else None
             if why:
                 skipped.add(k)
@@ -526,7 +549,7 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
             out, st = solve_direction(problem, goal, vs[k], model, free, neighbours=src, hints=hints,
                                       max_cold=0 if src or hints else max(1, max_cold))
             record(k, out, st, time.perf_counter() - t0)
-            cold_done[k] = (not src and not hints) or bool(hints and not seed_cold)
+            cold_done[k] = (not src and not hints) or bool(seeds[k] is not None and not seed_cold)
         for _ in range(2):  # sweeps the other way (and again if the mirrors found more)
             changed = False
             if both_ways:

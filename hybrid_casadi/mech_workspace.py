@@ -51,7 +51,7 @@ DEFAULT_COLD_DIRECTIONS = 3
 included; `hybrid_casadi.dexterity_search.solve_circle`'s ``cold_directions``). The rest of a
 circle is reached by continuation and mirror images: on the paper's robot an unmet direction
 costs 20-70 s of cold starts and a continuation step 0.1-1 s (docs/workspace.md)."""
-TASK_VERSION = 2  # 2: coupled circles seeded from the sequential one; --cold-directions
+TASK_VERSION = 3  # 2: coupled circles seeded from the sequential one; --cold-directions; 3: continuation in r
 """Part of every task's fingerprint: bump it when a task's result would change."""
 
 UNITS = {"r": "m", "depth": "m", "angle": "rad", "met": "rad", "largest_arc": "rad",
@@ -192,8 +192,13 @@ def _limit_threads() -> None:
 
 def circle_task(problem: Problem, target, plane: str, directions: int, model: str,
                 free: Sequence[str], max_cold: int = DEFAULT_MAX_COLD,
-                cold_directions: int | None = DEFAULT_COLD_DIRECTIONS) -> dict:
+                cold_directions: int | None = DEFAULT_COLD_DIRECTIONS, neighbour: dict | None = None) -> dict:
     """One workspace task (runs in a worker): a whole direction circle. Never raises.
+
+    ``neighbour``: the finished task of the same plane at the neighbouring r (the continuation
+    in r, `chain_predecessors`); its entries start this circle's directions
+    (`hybrid_casadi.dexterity_search.solve_circle`'s ``neighbour_entries``). A neighbour that
+    failed, or has another number of directions, is ignored (the circle starts cold).
 
     Returns ``{"status": "done", "directions": [...], "seconds", "worker": {"pid",
     "nlp_builds", "nlp_cached"}}`` (``nlp_builds``: NLPs this task compiled, 0 when the
@@ -209,8 +214,10 @@ def circle_task(problem: Problem, target, plane: str, directions: int, model: st
             _reset_warm_state()
             from .dexterity_search import solve_circle
 
+            near = (neighbour or {}).get("directions") if (neighbour or {}).get("status") == "done" else None
             entries = solve_circle(problem, target, plane, directions, model, tuple(free), max_cold=max_cold,
-                                   cold_directions=cold_directions)
+                                   cold_directions=cold_directions,
+                                   neighbour_entries=near if near and len(near) == directions else None)
     except Exception as exc:  # noqa: BLE001 - a task reports, the run goes on
         return {"status": "failed", "reason": " ".join(f"{type(exc).__name__}: {exc}".split()),
                 "seconds": time.perf_counter() - t0}
@@ -279,10 +286,77 @@ def _task_key(depth: float, r: float, plane: str) -> str:
     return f"z{1e3 * depth:.4f}mm_r{1e3 * r:.4f}mm_{plane}"
 
 
+def chain_head(problem: Problem, r_values) -> int:
+    """Index of the r where the continuation in r starts: the one nearest the middle of the
+    closed form's dexterous band d < r < r_d - d (paper section IV: there every direction is
+    reachable, so a cold start is most likely to find a family), else the median r."""
+    r = np.asarray(r_values, float)
+    try:
+        from .closedform import workspace_result
+
+        lo, hi = workspace_result(problem, points=3)["dexterous_band"]
+        if hi > lo:
+            return int(np.argmin(np.abs(r - 0.5 * (lo + hi))))
+    except Exception:  # noqa: BLE001 - only where to start
+        pass
+    return int(np.argsort(r)[(len(r) - 1) // 2])
+
+
+def chain_predecessors(problem: Problem, r_values) -> list[int | None]:
+    """For each r, the index of the r whose circle (same depth and plane) starts it, or None.
+
+    The continuation in r: the circles of one depth and plane form two chains out from
+    `chain_head`, in increasing r and in decreasing r; each circle's directions start from the
+    solutions of the circle before it in its chain (a family moves continuously with the
+    target), so only the head needs ranked cold starts for its first direction, and the
+    result of every circle is still deterministic (it depends on its chain only, not on the
+    engine or on which task finished first).
+
+    Examples
+    --------
+    >>> import hybrid_casadi as hc
+    >>> p = hc.load_problem("problems/paper.toml")
+    >>> chain_predecessors(p, [0.001, 0.012, 0.023, 0.034, 0.044, 0.055])
+    [1, 2, 3, None, 3, 4]
+    """
+    r = np.asarray(r_values, float)
+    head = chain_head(problem, r)
+    order = np.argsort(r, kind="stable")
+    pos = int(np.flatnonzero(order == head)[0])
+    pred: list[int | None] = [None] * len(r)
+    for j in range(len(order)):
+        if j < pos:
+            pred[int(order[j])] = int(order[j + 1])
+        elif j > pos:
+            pred[int(order[j])] = int(order[j - 1])
+    return pred
+
+
+def _with_predecessors_first(todo: list, pred_key: dict) -> list:
+    """``todo`` (in its cost order) with each task after the task it starts from, when that
+    one is also to be computed (the order `hybrid_casadi.runs.ReadyQueue` needs)."""
+    keys = {s[0] for s in todo}
+    out, placed, rest = [], set(), list(todo)
+    while rest:
+        left = []
+        for s in rest:
+            before = pred_key.get(s[0])
+            if before is None or before not in keys or before in placed:
+                out.append(s)
+                placed.add(s[0])
+            else:
+                left.append(s)
+        if len(left) == len(rest):  # pragma: no cover - the chains have no cycles
+            raise RuntimeError("workspace: circular task order")
+        rest = left
+    return out
+
+
 def compute(problem: Problem, model: str = "sequential", r_values=None, depths=None, directions: int = 24,
             free: Sequence[str] | str | None = None, engine=None, out=None, force: bool = False,
             progress: bool = False, planes: Sequence[str] = PLANES, max_cold: int = DEFAULT_MAX_COLD,
-            stored_only: bool = False, cold_directions: int | None = DEFAULT_COLD_DIRECTIONS) -> dict:
+            stored_only: bool = False, cold_directions: int | None = DEFAULT_COLD_DIRECTIONS,
+            r_continuation: bool = True) -> dict:
     """The mechanics dexterous workspace (``workspace --model``): met direction arcs against r.
 
     Parameters
@@ -320,6 +394,10 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
     stored_only : bool
         Compute nothing: report the circles already in ``out`` (``--stored-only``; e.g. of a
         run still going on in another process), the others with task status ``"not run"``.
+    r_continuation : bool
+        Start each circle from the solutions of its neighbour in r (`chain_predecessors`;
+        default). False (``--independent-circles``): every circle starts cold, all tasks can
+        run at once (more parallel work on a large cluster, far more cold starts).
 
     Returns
     -------
@@ -375,18 +453,32 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
     from .document import to_document
 
     doc = to_document(problem)
-    specs = []  # (key, fingerprint, args, depth, r, plane)
-    for z in depths:
-        for r in r_values:
-            target = target_point(problem, r, z)
-            for plane in planes:
+    by_place = {}  # (depth index, r index, plane) -> (key, fingerprint, args, depth, r, plane)
+    chained = r_continuation and model in MECH_MODELS
+    pred = chain_predecessors(problem, r_values) if chained else [None] * len(r_values)
+    pred_key: dict[str, str] = {}  # task -> the task whose circle starts it
+    for zi, z in enumerate(depths):
+        for plane in planes:
+            fps: dict[int, str] = {}
+
+            def fp_of(i, z=z, plane=plane, fps=fps):  # a circle's fingerprint includes its chain's
+                if i not in fps:
+                    before = None if pred[i] is None else fp_of(pred[i])
+                    fps[i] = fingerprint({"version": TASK_VERSION, "problem": doc,
+                                          "target": target_point(problem, r_values[i], z), "plane": plane,
+                                          "directions": directions, "model": model, "free": list(free)}
+                                         | ({} if max_cold == DEFAULT_MAX_COLD else {"max_cold": max_cold})
+                                         | {"cold_directions": cold_directions}
+                                         | ({} if before is None else {"starts_from": before}))
+                return fps[i]
+
+            for i, r in enumerate(r_values):
                 key = _task_key(z, r, plane)
-                fp = fingerprint({"version": TASK_VERSION, "problem": doc, "target": target, "plane": plane,
-                                  "directions": directions, "model": model, "free": list(free)}
-                                 | ({} if max_cold == DEFAULT_MAX_COLD else {"max_cold": max_cold})
-                                 | {"cold_directions": cold_directions})
-                specs.append((key, fp, (problem, target, plane, directions, model, free, max_cold, cold_directions),
-                              z, float(r), plane))
+                if pred[i] is not None:
+                    pred_key[key] = _task_key(z, r_values[pred[i]], plane)
+                by_place[zi, i, plane] = (key, fp_of(i), (problem, target_point(problem, r, z), plane, directions,
+                                                          model, free, max_cold, cold_directions), z, float(r), plane)
+    specs = [by_place[zi, i, plane] for zi in range(len(depths)) for i in range(len(r_values)) for plane in planes]
     store = TaskStore(out, "workspace") if out is not None else None
     results: dict = {}
     reused = []
@@ -396,7 +488,8 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
             if res is not None:
                 results[key] = res
                 reused.append(key)
-    todo = longest_first([s for s in specs if s[0] not in results], problem, store)
+    todo = _with_predecessors_first(longest_first([s for s in specs if s[0] not in results], problem, store),
+                                    pred_key)
     if stored_only:  # report what a (running or interrupted) run has finished, compute nothing
         for s in todo:
             results[s[0]] = {"status": "not run", "reason": "not in the run directory yet"}
@@ -406,7 +499,15 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
     t0 = time.perf_counter()
     bar = _progress(len(specs), len(reused), progress)
     try:
-        for key, res in engine.run(circle_task, [(s[0], s[2]) for s in todo]):
+        def task(s):  # started from its neighbour's stored result, or after that task
+            before = pred_key.get(s[0])
+            if before is None:
+                return s[0], s[2]
+            if before in results:
+                return s[0], (*s[2], results[before])
+            return s[0], s[2], before
+
+        for key, res in engine.run(circle_task, [task(s) for s in todo]):
             results[key] = res
             if store is not None:
                 store.save(key, fps[key], res)

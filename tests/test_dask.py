@@ -198,6 +198,54 @@ def test_resume_recomputes_nothing_finished(cluster, tmp_path):
     assert len(manifest["tasks"]) == 6 and all(t["status"] == "done" for t in manifest["tasks"].values())
 
 
+# ---------------------------------------------------------------------- tasks that start from another's result
+def _add_prev(x, prev=None):
+    return x + (0 if prev is None else prev)
+
+
+CHAIN = [("a", (1,)), ("b", (2,), "a"), ("c", (3,), "b"), ("d", (4,)), ("e", (5,), "a")]
+
+
+def test_tasks_after_others_get_their_results_serial_and_on_the_cluster(cluster):
+    """``(key, args, after)``: the task runs with the result of ``after`` appended, on both
+    engines (b = 2 + a, c = 3 + b, e = 5 + a); a task after one not earlier in the stream is
+    refused."""
+    want = {"a": 1, "b": 3, "c": 6, "d": 4, "e": 6}
+    assert dict(SerialEngine().run(_add_prev, CHAIN)) == want
+    assert dict(cluster.run(_add_prev, CHAIN)) == want
+    with pytest.raises(ValueError, match="not an earlier task"):
+        list(SerialEngine().run(_add_prev, [("b", (2,), "a"), ("a", (1,))]))
+
+
+def test_workspace_circles_start_from_their_neighbour_in_r(monkeypatch, tmp_path):
+    """The continuation in r: out from the r nearest the closed-form band's middle (34 mm for
+    the paper's robot, band 3.2-61.5 mm), each circle gets its neighbour's finished result
+    (stubbed circles record which), per plane; on a rerun after losing the head's file only
+    the head is recomputed and its dependents, stored, are reused; ``r_continuation=False``
+    starts every circle cold."""
+    p = hc.load_problem(PAPER)
+    got = {}
+
+    def stub(problem, target, plane, directions, model, free, max_cold, cold_directions, neighbour=None):
+        got[(round(target[0], 4), plane)] = None if neighbour is None else neighbour["r"]
+        entries = [{"status": "solved", "angle": a} for a in mw.circle_angles(directions)]
+        return {"status": "done", "directions": entries, "seconds": 0.0, "r": round(target[0], 4)}
+
+    monkeypatch.setattr(mw, "circle_task", stub)
+    r = [0.001, 0.012, 0.044, 0.034, 0.055]
+    mw.compute(p, "sequential", r, directions=4, out=tmp_path)
+    for plane in mw.PLANES:
+        assert {x: got[(x, plane)] for x in r} == {0.034: None, 0.044: 0.034, 0.055: 0.044,
+                                                 0.012: 0.034, 0.001: 0.012}
+    (tmp_path / "tasks" / f"{mw._task_key(mw.default_depth(p), 0.034, 'front')}.json").unlink()
+    got.clear()
+    again = mw.compute(p, "sequential", r, directions=4, out=tmp_path)
+    assert list(got) == [(0.034, "front")] and again["run"]["computed"] == 1
+    got.clear()
+    mw.compute(p, "sequential", r, directions=4, r_continuation=False)
+    assert len(got) == 10 and all(v is None for v in got.values())
+
+
 # ---------------------------------------------------------------------- unreachable scheduler
 def test_unreachable_scheduler_is_one_line_exit_2(tmp_path, monkeypatch):
     monkeypatch.setenv("HYBRID_CASADI_CONNECT_TIMEOUT", "1")

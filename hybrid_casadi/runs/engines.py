@@ -1,7 +1,10 @@
-"""Execution engines: the same stream of independent tasks run in this process or on Dask.
+"""Execution engines: the same stream of tasks run in this process or on Dask.
 
 An engine takes a task function ``fn`` and ``(key, args)`` pairs and yields ``(key, result)``
-as each task finishes (not in submission order). Two engines:
+as each task finishes (not in submission order). A task may also be ``(key, args, after)``:
+it runs once the task ``after`` (the key of a task earlier in the same stream) has finished,
+as ``fn(*args, result_of_after)`` (`ready_order`; the mechanics workspace's continuation in
+r: a circle starts from its neighbouring circle's solutions). Two engines:
 
 * `SerialEngine`: the plain loop in this process (``--workers 1`` without ``--scheduler``);
 * `DaskEngine`: Dask's ``distributed`` scheduler. ``scheduler="local"`` starts a
@@ -25,6 +28,7 @@ builds an NLP only the first time its structure is seen by that process.
 
 from __future__ import annotations
 
+import bisect
 import os
 import time
 import uuid
@@ -64,6 +68,59 @@ def _one_line(text: str) -> str:
 
 def _default_error(key: str, message: str) -> dict:
     return {"status": "failed", "reason": message}
+
+
+def _split(item) -> tuple[str, tuple, str | None]:
+    """``(key, args)`` or ``(key, args, after)`` as ``(key, args, after or None)``."""
+    if len(item) == 2:
+        return item[0], tuple(item[1]), None
+    key, args, after = item
+    return key, tuple(args), after
+
+
+class ReadyQueue:
+    """The tasks of a stream in the order they may start: a task with ``after`` waits until
+    that task's result is `done`, then joins the queue at its own place in the stream's order
+    (so a caller's order, e.g. longest first, holds among the tasks that can run).
+
+    Examples
+    --------
+    >>> q = ReadyQueue([("a", (1,)), ("b", (2,), "a"), ("c", (3,))])
+    >>> q.pop(), q.pop(), q.pop()
+    (('a', (1,)), ('c', (3,)), None)
+    >>> q.done("a", 10)
+    >>> q.pop(), len(q)
+    (('b', (2, 10)), 0)
+    """
+
+    def __init__(self, tasks: Iterable) -> None:
+        self._ready: list[tuple[int, str, tuple]] = []
+        self._waiting: dict[str, list[tuple[int, str, tuple]]] = {}
+        seen: set[str] = set()
+        for i, item in enumerate(tasks):
+            key, args, after = _split(item)
+            if after is None:
+                self._ready.append((i, key, args))
+            elif after not in seen:
+                raise ValueError(f"task {key!r}: runs after {after!r}, which is not an earlier task")
+            else:
+                self._waiting.setdefault(after, []).append((i, key, args))
+            seen.add(key)
+
+    def pop(self) -> tuple[str, tuple] | None:
+        """The next task that can start, ``(key, args)``, or None (none ready now)."""
+        if not self._ready:
+            return None
+        _, key, args = self._ready.pop(0)
+        return key, args
+
+    def done(self, key: str, result) -> None:
+        """Task ``key`` finished with ``result``: the tasks after it become ready."""
+        for i, k, args in self._waiting.pop(key, []):
+            bisect.insort(self._ready, (i, k, (*args, result)), key=lambda t: t[0])
+
+    def __len__(self) -> int:
+        return len(self._ready) + sum(len(w) for w in self._waiting.values())
 
 
 class Engine:
@@ -112,13 +169,16 @@ class SerialEngine(Engine):
     name = "serial"
 
     def run(self, fn, tasks, on_error: ErrorHandler = _default_error):
-        for key, args in tasks:
+        queue = ReadyQueue(tasks)
+        while (item := queue.pop()) is not None:
+            key, args = item
             try:
                 result = fn(*args)
             except (KeyboardInterrupt, ProblemError):
                 raise
             except Exception as exc:  # noqa: BLE001 - reported like a Dask task error
                 result = on_error(key, _one_line(f"{type(exc).__name__}: {exc}"))
+            queue.done(key, result)
             yield key, result
 
 
@@ -213,7 +273,7 @@ class DaskEngine(Engine):
         token = uuid.uuid4().hex[:8]
         keys: dict = {}
         futures = []
-        pending = iter(tasks)
+        pending = ReadyQueue(tasks)
         in_flight = [0]
         slots = [max(1, self._count_threads()), time.monotonic()]  # count, when counted
 
@@ -222,7 +282,7 @@ class DaskEngine(Engine):
             if time.monotonic() - slots[1] >= self.RECOUNT_SECONDS:
                 slots[:] = [max(1, self._count_threads()), time.monotonic()]
             while in_flight[0] < slots[0]:
-                item = next(pending, None)
+                item = pending.pop()
                 if item is None:
                     return
                 key, args = item
@@ -243,6 +303,7 @@ class DaskEngine(Engine):
                     result = on_error(key, _one_line(f"{type(exc).__name__}: {exc}"))
                 fut.release()
                 in_flight[0] -= 1
+                pending.done(key, result)
                 fill()
                 yield key, result
         finally:
