@@ -665,11 +665,12 @@ def plot(doc: dict, path, title: str | None = None) -> None:
     cf = doc["closed_form"]
     g = np.asarray(cf["r"]) * 1e3
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.2), sharey=True)
-    for ax, plane, key, sym in ((axes[0], "side", "alpha_M", "alpha_M"), (axes[1], "front", "beta_M", "beta_M")):
+    for ax, plane, key in ((axes[0], "side", "alpha_M"), (axes[1], "front", "beta_M")):
         lo, hi = cf["dexterous_band"]
         if hi > lo:
             ax.axvspan(lo * 1e3, hi * 1e3, color="#cde8cd", zorder=0, label="dexterous band (closed form)")
-        ax.plot(g, np.degrees(cf[key]), "k-", lw=1.5, label=f"closed form {sym}(r)")
+        ax.plot(g, np.degrees(cf[key]), "k-", lw=1.5,  # one legend for both panels
+                label="closed form: alpha_M(r) side, beta_M(r) front")
         for j, z in enumerate(doc["depths"]):
             pts = sorted((p for p in doc["points"] if p["plane"] == plane and p["depth"] == z), key=lambda p: p["r"])
             r = np.array([p["r"] for p in pts]) * 1e3
