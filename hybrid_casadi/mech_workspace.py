@@ -20,7 +20,9 @@ Per point and plane (each direction stands for an arc of 2 pi / K):
 One task is one (depth, r, plane) circle, solved as a continuation (each direction warm-
 started from its neighbour) by `hybrid_casadi.dexterity_search.solve_circle`; tasks run on an engine of
 `hybrid_casadi.runs` (serial or Dask) and each result is stored as it arrives, so a rerun
-resumes.
+resumes. By default the circles of one depth and plane are also a continuation in r
+(`chain_predecessors`): each starts from the solutions of its neighbour in r, out from the
+middle of the closed form's dexterous band, and runs after it.
 """
 
 from __future__ import annotations
@@ -544,7 +546,9 @@ def longest_first(specs: list, problem: Problem, store=None) -> list:
     equal costs circles whose r lies outside the closed form's dexterous band come first:
     their unmet directions each cost cold starts, while a met circle is mostly cheap warm
     continuation steps. Ties keep the given order. The result of
-    a task does not depend on the order (each circle starts from cold, `_reset_warm_state`).
+    a task does not depend on the order (each circle starts from no process state,
+    `_reset_warm_state`, and from its neighbour in r only when `chain_predecessors` says so:
+    `compute` then runs it after that one, whatever this order).
     """
     lo, hi = None, None
     try:
