@@ -367,11 +367,11 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
     neighbour_entries : list of dict, optional
         The K entries of a finished circle of the same plane at a nearby target (the
         mechanics workspace's continuation in r, `hybrid_casadi.mech_workspace.compute`):
-        each direction also starts from that circle's entry at the same angle (`seed_hint`:
-        its inputs, met or its closest pose; labelled `NEIGHBOUR`) when the continuation from
-        its neighbouring direction does not meet it, and so the circle's first direction is
-        not a ranked cold start; the ranked cold starts still follow where these starts fail
-        (within ``cold_directions``).
+        where the search would make a ranked cold start (the first direction, the middle of
+        an unmet gap), it first starts from that circle's entry at the same angle
+        (`seed_hint`: its inputs, met or its closest pose; labelled `NEIGHBOUR`), once per
+        direction; the ranked cold starts follow where that fails (within
+        ``cold_directions``).
 
     Returns
     -------
@@ -518,6 +518,12 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
     def solved(k):
         return best[k] is not None and best[k]["status"] == "solved"
 
+    def take_near(k):
+        """The neighbouring circle's start at direction k, once (it stands in for a ranked
+        cold start: the first direction's, and before those of a gap's middle)."""
+        h, near[k] = near[k], None
+        return h
+
     def neighbour(j):
         b = best[j % K]
         if b is None or not _valid(b) or b["status"] != "solved" or "_rep" not in b:
@@ -534,12 +540,12 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         # with a seed (coupled), every direction also starts from its seed entry when the
         # continuation does not meet it, and the seed takes the place of the ranked cold
         # starts (they follow only with seed_cold, or where there is no seed pose); a
-        # neighbouring circle's entry is one more start, after which the ranked cold starts
-        # still come (later, in the middle of the largest unmet gap first)
+        # neighbouring circle's entry is tried where a ranked cold start would be (a
+        # direction with nothing to continue from, a gap's middle), before those
         for k in range(K):
             t0 = time.perf_counter()
             src = untried(k, through(k - 1))
-            hints = [h for h in (seeds[k], near[k]) if h is not None]
+            hints = [h for h in (seeds[k], None if src else take_near(k)) if h is not None]
             why = out_of_cold() if not src and not hints and k > 0 else None
             if why:
                 skipped.add(k)
@@ -579,11 +585,21 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
                 if not todo:
                     break
                 k = max(todo, key=lambda k: (gap(k), -k))
+                near_k = take_near(k)
+                if near_k is not None:  # the neighbouring circle's start first: no cold start spent
+                    t0 = time.perf_counter()
+                    out, st = solve_direction(problem, goal, vs[k], model, free, hints=[near_k], max_cold=0)
+                    record(k, out, st, time.perf_counter() - t0)
+                    if solved(k):
+                        changed = True
+                        spread(k)
+                        continue
                 why = out_of_cold()
-                if why:
-                    skipped.update(todo)
+                if why:  # no ranked cold start here (the others still get their neighbour's start)
+                    cold_done[k] = True
+                    skipped.add(k)
                     skip_why.append(why)
-                    break
+                    continue
                 cold_done[k] = True
                 cold_tried[0] += 1
                 skipped.discard(k)

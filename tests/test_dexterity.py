@@ -541,6 +541,44 @@ def test_circle_never_repeats_a_continuation_from_the_same_ik_point(monkeypatch)
     assert {k for k, _ in pairs} == set(range(1, K))
 
 
+def test_neighbouring_circle_starts_stand_in_for_cold_starts(monkeypatch):
+    """``neighbour_entries`` (the workspace's continuation in r): the entry at the same angle
+    of a finished circle is tried where a ranked cold start would be, once per direction:
+    the first direction starts from it (no ranked cold start), directions met by continuation
+    never use it, and an unmet gap's middle tries it before its ranked cold start. Stubbed
+    solver: 0..120 deg met (from the neighbour's start or by continuation), 180-300 deg only
+    saddles from anywhere."""
+
+    p = load_problem(PROBLEMS / "dexterity.toml")
+    free = parse_free(ALL + ",magnet-position")
+    K = 6
+    calls = []
+
+    def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
+        k = int(round(math.degrees(math.atan2(v[1], v[0])) / 60.0)) % K
+        labels = [h["label"] for h in hints]
+        kind = "continuation" if neighbours else (labels[0] if labels else "cold")
+        calls.append((k, kind, max_cold))
+        met = k in (0, 1, 2)
+        return _stub_attempt(v, "solved" if met else "unreachable", met, kind, free), []
+
+    monkeypatch.setattr(ds, "solve_direction", fake)
+    near = [_stub_attempt(ds.direction_of("front", 2 * math.pi * k / K), "solved", True, "cold", free)
+            | {"plane": "front", "angle": 2 * math.pi * k / K} for k in range(K)]
+    entries = ds.solve_circle(p, [0.025, 0.0, 0.110], "front", K, "sequential", free, mirrors=False,
+                              neighbour_entries=near)
+    assert [e["status"] for e in entries] == ["solved"] * 3 + ["unreachable"] * 3
+    assert calls[0] == (0, "neighbouring circle (met)", 0)  # not a ranked cold start
+    assert entries[0]["start"] == "neighbouring circle (met)"
+    used = [k for k, kind, _ in calls if kind.startswith(ds.NEIGHBOUR)]
+    assert len(used) == len(set(used)) and 1 not in used and 2 not in used
+    # the unmet gap's middle (240 deg) gets the neighbour's start, then its ranked cold start
+    i = calls.index((4, "neighbouring circle (met)", 0))
+    assert (4, "cold", 2) in calls[i + 1:]
+    with pytest.raises(ProblemError, match="neighbour_entries"):
+        ds.solve_circle(p, [0.025, 0.0, 0.110], "front", K, "sequential", free, neighbour_entries=near[:3])
+
+
 # ---------------------------------------------------------------------- coupled circles seeded from the sequential one
 def test_seed_hint_takes_a_sequential_entrys_inputs():
     """A met entry's inputs (and an unmet one's closest pose) become the coupled start, labelled;
