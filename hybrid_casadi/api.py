@@ -270,7 +270,7 @@ def dexterity(problem: Problem, target, plane: str = "both", directions: int = 2
 
 def workspace(problem: Problem, model: str = "closed-form", *, r_values=None, depths=None,
               directions: int = 24, free=None, scheduler: str | None = None, workers: int = 1,
-              out=None, force: bool = False, r_continuation: bool = True, cold_directions="default"):
+              out=None, force: bool = False, r_continuation: bool = False, cold_directions="default"):
     """The dexterous workspace: alpha_M(r), beta_M(r) (paper section IV, Fig. 3(c)).
 
     Parameters
@@ -287,7 +287,7 @@ def workspace(problem: Problem, model: str = "closed-form", *, r_values=None, de
     r_values, depths, directions, free, out, force
         As the ``workspace --model`` options (m; ``out`` the run directory, resumable).
     r_continuation : bool
-        Each circle starts from its neighbour in r (default; False: ``--independent-circles``).
+        Each circle starts from its neighbour in r (``--r-continuation``; default False).
     cold_directions : int or None
         ``--cold-directions`` (default `hybrid_casadi.mech_workspace.DEFAULT_COLD_DIRECTIONS`;
         None: every unmet direction).

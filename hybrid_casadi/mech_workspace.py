@@ -20,9 +20,9 @@ Per point and plane (each direction stands for an arc of 2 pi / K):
 One task is one (depth, r, plane) circle, solved as a continuation (each direction warm-
 started from its neighbour) by `hybrid_casadi.dexterity_search.solve_circle`; tasks run on an engine of
 `hybrid_casadi.runs` (serial or Dask) and each result is stored as it arrives, so a rerun
-resumes. By default the circles of one depth and plane are also a continuation in r
-(`chain_predecessors`): each starts from the solutions of its neighbour in r, out from the
-middle of the closed form's dexterous band, and runs after it.
+resumes. With ``r_continuation`` the circles of one depth and plane are also a continuation
+in r (`chain_predecessors`): each starts from the solutions of its neighbour in r, out from
+the middle of the closed form's dexterous band, and runs after it.
 """
 
 from __future__ import annotations
@@ -358,7 +358,7 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
             free: Sequence[str] | str | None = None, engine=None, out=None, force: bool = False,
             progress: bool = False, planes: Sequence[str] = PLANES, max_cold: int = DEFAULT_MAX_COLD,
             stored_only: bool = False, cold_directions: int | None = DEFAULT_COLD_DIRECTIONS,
-            r_continuation: bool = True) -> dict:
+            r_continuation: bool = False) -> dict:
     """The mechanics dexterous workspace (``workspace --model``): met direction arcs against r.
 
     Parameters
@@ -397,9 +397,11 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
         Compute nothing: report the circles already in ``out`` (``--stored-only``; e.g. of a
         run still going on in another process), the others with task status ``"not run"``.
     r_continuation : bool
-        Start each circle from the solutions of its neighbour in r (`chain_predecessors`;
-        default). False (``--independent-circles``): every circle starts cold, all tasks can
-        run at once (more parallel work on a large cluster, far more cold starts).
+        ``--r-continuation``: start each circle from the solutions of its neighbour in r
+        (`chain_predecessors`; the circles of a chain then run one after another). Default
+        False: every circle on its own, all at once. Measured on the paper's robot
+        (docs/workspace.md): the neighbour's start often lands on a saddle family at the new
+        r, and the in-band front circles took 10-20 times as long as on their own.
 
     Returns
     -------

@@ -15,10 +15,10 @@ same directions. The load average is recorded before and after.
     python scripts/bench_workspace.py [--model sequential] [--nodes 10] [--directions 24]
         [--r-values 0.0229 0.0548] [--depth 0.110] [--workers 1 2] [--no-serial]
         [--depths Z ...] [--planes front side] [--max-cold N] [--cold-directions N|all]
-        [--map] [--independent-circles] [--out out/bench_workspace.json]
+        [--map] [--r-continuation] [--out out/bench_workspace.json]
 
 ``--map``: the whole map's 8 r values (`mech_workspace.default_r_values`); circles are chained
-in r (each starts from its neighbour's solutions) unless ``--independent-circles``.
+in r (each starts from its neighbour's solutions) with ``--r-continuation``.
 """
 
 from __future__ import annotations
@@ -55,8 +55,8 @@ def main() -> None:
     ap.add_argument("--cold-directions", default=None, help="directions per circle with cold starts (3, or all)")
     ap.add_argument("--no-serial", action="store_true", help="skip the serial loop (speed-ups then vs 1 worker)")
     ap.add_argument("--map", action="store_true", help="the 8 default r values of the map (overrides --r-values)")
-    ap.add_argument("--independent-circles", action="store_true",
-                    help="every circle cold (no continuation in r), as before 2026-12-15")
+    ap.add_argument("--r-continuation", action="store_true",
+                    help="each circle started from its neighbour in r (mech_workspace.compute's r_continuation)")
     ap.add_argument("--out", default="out/bench_workspace.json")
     args = ap.parse_args()
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -73,7 +73,7 @@ def main() -> None:
         args.r_values = [float(r) for r in mw.default_r_values(problem)]
     kw = {"r_values": args.r_values, "directions": args.directions, "free": args.free,
           "depths": args.depths or [args.depth], "planes": args.planes,
-          "r_continuation": not args.independent_circles}
+          "r_continuation": args.r_continuation}
     if args.max_cold is not None:
         kw["max_cold"] = args.max_cold
     if args.cold_directions is not None:
@@ -112,7 +112,7 @@ def main() -> None:
     same = all(v == first for v in met.values())
     out = {"problem": args.problem, "model": args.model, "nodes": args.nodes, "directions": args.directions,
            "r_values": args.r_values, "depths": args.depths or [args.depth], "planes": args.planes,
-           "free": args.free, "cpus": os.cpu_count(), "r_continuation": not args.independent_circles,
+           "free": args.free, "cpus": os.cpu_count(), "r_continuation": args.r_continuation,
            "same_statuses": same, "load_before": load_before, "load_after": os.getloadavg(), "rows": rows,
            "units": {"seconds": "s", "solves_per_second": "1/s", "depths": "m", "r_values": "m"}}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

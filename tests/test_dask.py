@@ -221,8 +221,8 @@ def test_workspace_circles_start_from_their_neighbour_in_r(monkeypatch, tmp_path
     """The continuation in r: out from the r nearest the closed-form band's middle (34 mm for
     the paper's robot, band 3.2-61.5 mm), each circle gets its neighbour's finished result
     (stubbed circles record which), per plane; on a rerun after losing the head's file only
-    the head is recomputed and its dependents, stored, are reused; ``r_continuation=False``
-    starts every circle cold."""
+    the head is recomputed and its dependents, stored, are reused; by default
+    (``r_continuation=False``) every circle starts on its own."""
     p = hc.load_problem(PAPER)
     got = {}
 
@@ -233,16 +233,16 @@ def test_workspace_circles_start_from_their_neighbour_in_r(monkeypatch, tmp_path
 
     monkeypatch.setattr(mw, "circle_task", stub)
     r = [0.001, 0.012, 0.044, 0.034, 0.055]
-    mw.compute(p, "sequential", r, directions=4, out=tmp_path)
+    mw.compute(p, "sequential", r, directions=4, out=tmp_path, r_continuation=True)
     for plane in mw.PLANES:
         assert {x: got[(x, plane)] for x in r} == {0.034: None, 0.044: 0.034, 0.055: 0.044,
                                                  0.012: 0.034, 0.001: 0.012}
     (tmp_path / "tasks" / f"{mw._task_key(mw.default_depth(p), 0.034, 'front')}.json").unlink()
     got.clear()
-    again = mw.compute(p, "sequential", r, directions=4, out=tmp_path)
+    again = mw.compute(p, "sequential", r, directions=4, out=tmp_path, r_continuation=True)
     assert list(got) == [(0.034, "front")] and again["run"]["computed"] == 1
     got.clear()
-    mw.compute(p, "sequential", r, directions=4, r_continuation=False)
+    mw.compute(p, "sequential", r, directions=4)
     assert len(got) == 10 and all(v is None for v in got.values())
 
 

@@ -19,7 +19,7 @@ EXAMPLES = [
 ]
 
 MECH_OPTIONS = ("r_values", "depth", "depths", "directions", "free", "max_cold", "cold_directions", "scheduler",
-                "workers", "out", "force", "stored_only", "independent_circles")
+                "workers", "out", "force", "stored_only", "r_continuation")
 
 
 def _count(text: str) -> int:
@@ -54,9 +54,9 @@ def register(sub) -> None:
     w.add_argument("--cold-directions", dest="cold_directions", type=_count_or_all, default=None, metavar="N|all",
                    help="directions per circle that get those cold starts (3; the rest by continuation "
                         "and mirror images; 'all': every unmet direction)")
-    w.add_argument("--independent-circles", dest="independent_circles", action="store_true",
-                   help="start every circle cold (default: each from its neighbour in r, out from the "
-                        "band's middle)")
+    w.add_argument("--r-continuation", dest="r_continuation", action="store_true",
+                   help="start each circle from its neighbour in r, out from the band's middle "
+                        "(default: every circle on its own)")
     w.add_argument("--scheduler", default=None, metavar="ADDRESS|local",
                    help="Dask: 'local' (a LocalCluster on 127.0.0.1) or tcp://HOST:PORT")
     w.add_argument("--workers", type=_count, default=None, metavar="N",
@@ -110,7 +110,7 @@ def _run_mechanics(problem, args) -> int:
                          directions=args.directions or 24, free=free, engine=engine,
                          out=args.out or "out/workspace", force=args.force, progress=True,
                          max_cold=mw.DEFAULT_MAX_COLD if args.max_cold is None else args.max_cold,
-                         stored_only=args.stored_only, r_continuation=not args.independent_circles,
+                         stored_only=args.stored_only, r_continuation=args.r_continuation,
                          cold_directions=(mw.DEFAULT_COLD_DIRECTIONS if args.cold_directions is None
                                           else None if args.cold_directions == "all" else args.cold_directions))
     if args.json:
