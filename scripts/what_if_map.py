@@ -1,0 +1,86 @@
+"""What it would take to meet the directions a mechanics workspace map left unmet.
+
+Reads a finished ``hybrid-casadi workspace --model ...`` run directory, takes the circles
+asked for (``--r`` in m, ``--plane``), and for every unmet direction of them solves the same
+direction again under each change of `hybrid_casadi.what_if.default_relaxations` (a stronger
+magnet, the magnet allowed closer, more balls, more tension), one at a time, from the IK's
+own starts and then from the map's closest pose (`hybrid_casadi.what_if.what_it_would_take`;
+met = the forward re-solve of the found inputs is stable within 0.1 mm and 0.5 deg, with the
+magnet's clearance, on the changed problem). Each direction's report is written to
+``--out`` (JSON, SI units) as soon as it is done, so an interrupted run keeps what it found.
+
+    python scripts/what_if_map.py RUN_DIR --problem problems/dexterity.toml --set solver.nodes=10 \
+        --r 0.0229 0.0335 --plane side [--max-starts 1] [--out out/what_if_map.json]
+
+The problem and ``--set`` overrides must be the map's (the run's manifest records the model,
+the free inputs and the directions; the problem itself is checked against the task's target).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", help="workspace run directory (manifest.json, tasks/)")
+    ap.add_argument("--problem", required=True)
+    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--r", type=float, nargs="+", required=True, help="m (the nearest circles of the map)")
+    ap.add_argument("--plane", choices=["front", "side"], default="side")
+    ap.add_argument("--max-starts", type=int, default=1, help="cold starts of the IK per change (default 1)")
+    ap.add_argument("--out", default="out/what_if_map.json")
+    args = ap.parse_args()
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    import numpy as np
+
+    import hybrid_casadi as hc
+    from hybrid_casadi import mech_workspace as mw
+    from hybrid_casadi import what_if as wi
+
+    run = Path(args.run)
+    manifest = json.loads((run / "manifest.json").read_text())
+    problem = hc.load_problem(args.problem, args.overrides)
+    model, free = manifest["model"], manifest["free"]
+    depth = manifest["depths"][0]
+    report = {"run": str(run), "model": model, "free": free, "plane": args.plane, "max_starts": args.max_starts,
+              "circles": [], "units": {"r": "m", "angle": "rad", "position_error": "m", "direction_error": "rad",
+                                       "magnet_clearance": "m", "seconds": "s"}}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for r_want in args.r:
+        r = min(manifest["r"], key=lambda x: abs(x - r_want))
+        key = mw._task_key(depth, r, args.plane)
+        entries = json.loads((run / "tasks" / f"{key}.json").read_text())["result"]["directions"]
+        target = mw.target_point(problem, r, depth)
+        circle = {"r": r, "key": key, "met": sum(e["status"] == "solved" for e in entries), "directions": []}
+        report["circles"].append(circle)
+        for e in entries:
+            if e["status"] == "solved":
+                continue
+            t0 = time.perf_counter()
+            tried = wi.what_it_would_take(problem, target, e, model, free, max_starts=args.max_starts)
+            circle["directions"].append({"angle": e["angle"], "reason": e["reason"], "closest": {
+                "position_error": e["position_error"], "direction_error": e["direction_error"],
+                "stable": e["stable"]}, "what_it_would_take": tried, "seconds": time.perf_counter() - t0})
+            met = [t["change"] for t in tried if t["met"]]
+            print(f"r {1e3 * r:.1f} mm {args.plane} {math.degrees(e['angle']):5.1f} deg: "
+                  f"{', '.join(met) if met else 'no single change'} ({time.perf_counter() - t0:.0f} s)", flush=True)
+            out.write_text(json.dumps(report, indent=1, default=lambda o: np.asarray(o).tolist()) + "\n")
+        counts: dict[str, int] = {}
+        for d in circle["directions"]:
+            for t in d["what_it_would_take"]:
+                counts[t["change"]] = counts.get(t["change"], 0) + int(t["met"])
+        circle["met_with"] = counts
+        print(f"r {1e3 * r:.1f} mm {args.plane}: {wi.summary_line(counts, len(circle['directions']))}", flush=True)
+        out.write_text(json.dumps(report, indent=1, default=lambda o: np.asarray(o).tolist()) + "\n")
+
+
+if __name__ == "__main__":
+    main()
