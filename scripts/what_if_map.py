@@ -10,7 +10,7 @@ magnet's clearance, on the changed problem). Each direction's report is written 
 ``--out`` (JSON, SI units) as soon as it is done, so an interrupted run keeps what it found.
 
     python scripts/what_if_map.py RUN_DIR --problem problems/dexterity.toml --set solver.nodes=10 \
-        --r 0.0229 0.0335 --plane side [--max-starts 1] [--out out/what_if_map.json]
+        --r 0.0229 0.0335 --plane side [--angles DEG ...] [--max-starts 1] [--out out/what_if_map.json]
 
 The problem and ``--set`` overrides must be the map's (the run's manifest records the model,
 the free inputs and the directions; the problem itself is checked against the task's target).
@@ -34,6 +34,8 @@ def main() -> None:
     ap.add_argument("--r", type=float, nargs="+", required=True, help="m (the nearest circles of the map)")
     ap.add_argument("--plane", choices=["front", "side"], default="side")
     ap.add_argument("--max-starts", type=int, default=1, help="cold starts of the IK per change (default 1)")
+    ap.add_argument("--angles", type=float, nargs="+", default=None,
+                    help="deg: only these unmet directions (default: every unmet one)")
     ap.add_argument("--out", default="out/what_if_map.json")
     args = ap.parse_args()
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
@@ -62,7 +64,8 @@ def main() -> None:
         circle = {"r": r, "key": key, "met": sum(e["status"] == "solved" for e in entries), "directions": []}
         report["circles"].append(circle)
         for e in entries:
-            if e["status"] == "solved":
+            if e["status"] == "solved" or (args.angles is not None and not any(
+                    abs(math.degrees(e["angle"]) - a) < 1e-6 for a in args.angles)):
                 continue
             t0 = time.perf_counter()
             tried = wi.what_it_would_take(problem, target, e, model, free, max_starts=args.max_starts)
