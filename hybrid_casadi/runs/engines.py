@@ -3,7 +3,7 @@
 An engine takes a task function ``fn`` and ``(key, args)`` pairs and yields ``(key, result)``
 as each task finishes (not in submission order). A task may also be ``(key, args, after)``:
 it runs once the task ``after`` (the key of a task earlier in the same stream) has finished,
-as ``fn(*args, result_of_after)`` (`ready_order`; the mechanics workspace's continuation in
+as ``fn(*args, result_of_after)`` (`ReadyQueue`; the mechanics workspace's continuation in
 r: a circle starts from its neighbouring circle's solutions). Two engines:
 
 * `SerialEngine`: the plain loop in this process (``--workers 1`` without ``--scheduler``);
