@@ -644,7 +644,7 @@ def _initial_point(ikm: IKModel, problem, goal, goal_dir, model, variant: int = 
 
 def ik_result(problem: Problem, goal, direction, model: str = "sequential",
               place_magnet: bool = False, warm: bool = False, max_starts: int | None = None,
-              free=None) -> dict:
+              free=None, max_extensions: int | None = None) -> dict:
     """The `ik` object of docs/interface.md: solve, then re-solve forward from the found inputs.
 
     The cold starts of `START_VARIANTS` are tried in turn (after the warm start, with
@@ -653,8 +653,8 @@ def ik_result(problem: Problem, goal, direction, model: str = "sequential",
     `FREE_NAMES`, default tension, rotation, magnet-direction; ``place_magnet`` adds
     magnet-position): with ``extension``, each count of `rank_extensions` in turn (a
     structure each) from the first start until one is solved, then the two best-ranked
-    counts from the other starts; with ``insertion`` the closed form's insertion
-    for that count starts the solve."""
+    counts from the other starts (``max_extensions``: only that many best-ranked counts);
+    with ``insertion`` the closed form's insertion for that count starts the solve."""
     from . import statics
     from .outputs import complete_ik
 
@@ -678,6 +678,8 @@ def ik_result(problem: Problem, goal, direction, model: str = "sequential",
         return done(_unreachable_at_once(problem, goal, v, model, outside, time.perf_counter() - t0))
     if problem.has_chain and problem.magnet is not None and problem.tube.tendons:
         counts = [c["extended_balls"] for c in rank_extensions(problem, goal, v, free)]
+        if max_extensions is not None:
+            counts = counts[:max(1, int(max_extensions))]
     else:
         counts = [None]  # solve_ik names what is missing
     n_starts = len(START_VARIANTS) if max_starts is None else max(1, max_starts)

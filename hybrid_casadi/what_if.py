@@ -26,6 +26,11 @@ import numpy as np
 
 from .params import Problem
 
+MAX_EXTENSIONS = 2
+"""Extension counts (best ranked, `hybrid_casadi.ik.rank_extensions`) a change is tried with
+from the IK's own starts, besides the closest pose's own count: with every input free the
+IK would otherwise try every count of 1-10, a cold structure each (minutes a change)."""
+
 
 @dataclass(frozen=True)
 class Relaxation:
@@ -95,7 +100,7 @@ def start_of(problem: Problem, entry: dict) -> dict | None:
 
 def what_it_would_take(problem: Problem, target, entry: dict, model: str = "sequential", free=None,
                        relaxations: Sequence[Relaxation] | None = None,
-                       max_starts: int | None = None) -> list[dict]:
+                       max_starts: int | None = None, max_extensions: int | None = MAX_EXTENSIONS) -> list[dict]:
     """Solve an unmet direction again under each change of ``relaxations``.
 
     Parameters
@@ -113,6 +118,9 @@ def what_it_would_take(problem: Problem, target, entry: dict, model: str = "sequ
         Default `default_relaxations`.
     max_starts : int, optional
         Cold starts of `hybrid_casadi.ik.ik_result` per change (default: all of them).
+    max_extensions : int, optional
+        With ``extension`` free: the best-ranked extension counts `hybrid_casadi.ik.ik_result`
+        tries per change (default `MAX_EXTENSIONS`; None: all of them, up to 10 structures).
 
     Returns
     -------
@@ -144,7 +152,8 @@ def what_it_would_take(problem: Problem, target, entry: dict, model: str = "sequ
         t0 = time.perf_counter()
         relaxed = rel.apply(problem)
         try:  # the IK's own starts on the changed problem, then the closest pose found before
-            out = ikmod.ik_result(relaxed, goal, v, model, free=free_set, max_starts=max_starts)
+            out = ikmod.ik_result(relaxed, goal, v, model, free=free_set, max_starts=max_starts,
+                                  max_extensions=max_extensions)
             out["start"] = "the IK's own starts"
             if out["status"] != "solved":
                 hints = [start | {"extended_balls": int(n), "label": f"what if {rel.name}: from the closest pose"
