@@ -320,6 +320,7 @@ def test_killed_worker_loses_no_result(cluster, tmp_path):
     assert killed not in cluster.worker_pids().values()  # it really died (a nanny restarted it)
 
 
+@pytest.mark.slow
 def test_workers_joining_a_running_cluster_get_tasks():
     """A cluster that grows mid-run is used at once: a LocalCluster of 1 worker runs 0.6 s
     sleep tasks; after the first result a second worker joins (`LocalCluster.scale`), and the
