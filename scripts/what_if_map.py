@@ -23,6 +23,7 @@ import json
 import math
 import os
 import time
+from collections import Counter
 from pathlib import Path
 
 
@@ -61,14 +62,16 @@ def main() -> None:
         key = mw._task_key(depth, r, args.plane)
         entries = json.loads((run / "tasks" / f"{key}.json").read_text())["result"]["directions"]
         target = mw.target_point(problem, r, depth)
-        circle = {"r": r, "key": key, "met": sum(e["status"] == "solved" for e in entries), "directions": []}
+        circle = {"r": r, "key": key, "met": sum(e["status"] == "solved" for e in entries), "directions": [],
+                  "met_with": Counter()}
         report["circles"].append(circle)
         for e in entries:
             if e["status"] == "solved" or (args.angles is not None and not any(
                     abs(math.degrees(e["angle"]) - a) < 1e-6 for a in args.angles)):
                 continue
-            t0 = time.perf_counter()
-            tried = wi.what_it_would_take(problem, target, e, model, free, max_starts=args.max_starts)
+            t0 = time.perf_counter()  # one direction at a time, so each is written as it ends
+            circle["met_with"].update(wi.attach(problem, target, [e], model, free, max_starts=args.max_starts))
+            tried = e["what_it_would_take"]
             circle["directions"].append({"angle": e["angle"], "reason": e["reason"], "closest": {
                 "position_error": e["position_error"], "direction_error": e["direction_error"],
                 "stable": e["stable"]}, "what_it_would_take": tried, "seconds": time.perf_counter() - t0})
@@ -76,14 +79,9 @@ def main() -> None:
             print(f"r {1e3 * r:.1f} mm {args.plane} {math.degrees(e['angle']):5.1f} deg: "
                   f"{', '.join(met) if met else 'no single change'} ({time.perf_counter() - t0:.0f} s)", flush=True)
             out.write_text(json.dumps(report, indent=1, default=lambda o: np.asarray(o).tolist()) + "\n")
-        counts: dict[str, int] = {}
-        for d in circle["directions"]:
-            for t in d["what_it_would_take"]:
-                counts[t["change"]] = counts.get(t["change"], 0) + int(t["met"])
-        circle["met_with"] = counts
+        counts = dict(circle["met_with"])
         print(f"r {1e3 * r:.1f} mm {args.plane}: {wi.summary_line(counts, len(circle['directions']))}", flush=True)
         out.write_text(json.dumps(report, indent=1, default=lambda o: np.asarray(o).tolist()) + "\n")
-
 
 if __name__ == "__main__":
     main()
