@@ -80,7 +80,9 @@ def main() -> None:
                   f"{', '.join(met) if met else 'no single change'} ({time.perf_counter() - t0:.0f} s)", flush=True)
             out.write_text(json.dumps(report, indent=1, default=lambda o: np.asarray(o).tolist()) + "\n")
         counts = dict(circle["met_with"])
-        print(f"r {1e3 * r:.1f} mm {args.plane}: {wi.summary_line(counts, len(circle['directions']))}", flush=True)
+        line = wi.summary_line(counts, len(circle["directions"])) if circle["directions"] else (
+            f"no unmet direction selected ({circle['met']} of {len(entries)} met)")
+        print(f"r {1e3 * r:.1f} mm {args.plane}: {line}", flush=True)
         out.write_text(json.dumps(report, indent=1, default=lambda o: np.asarray(o).tolist()) + "\n")
 
 if __name__ == "__main__":
