@@ -74,3 +74,31 @@ def test_no_pose_no_attempt():
     entry = {"status": "failed", "direction": [1.0, 0, 0], "tendon_tensions": None, "magnet": None}
     assert what_if.what_it_would_take(p, [0.025, 0, 0.11], entry) == []
     assert what_if.summary_line({}, 0) == "what it would take: every direction met"
+
+
+def test_ik_result_tries_only_the_best_ranked_extension_counts(monkeypatch):
+    """``max_extensions`` (what a what-if change uses, `what_if.MAX_EXTENSIONS`): with extension
+    free, `ik_result` tries only that many counts, the best ranked by `rank_extensions` first;
+    without it every ranked count. Stubbed attempts (never met), the real ranking."""
+    from hybrid_casadi import ik
+
+    p = load_problem(PROBLEMS / "dexterity.toml")
+    free = "tension,rotation,magnet-direction,magnet-position,insertion,extension"
+    goal, v = np.array([0.025, 0.0, 0.110]), np.array([1.0, 0.0, 0.0])
+    counts = []
+
+    def fake(prob_n, goal, v, model, free, warm, start, **kw):
+        counts.append(prob_n.chain.extended_balls)
+        return {"status": "unreachable", "forward": {"status": "solved", "stable": True}, "position_error": 0.01,
+                "direction_error": 0.1, "solver": {"status": "stub"}, "warnings": [],
+                "magnet": {"position": [0.0, 0.0, 0.2], "direction": [0.0, 1.0, 0.0]}}
+
+    monkeypatch.setattr(ik, "_attempt", fake)
+    monkeypatch.setattr(ik, "_unreachable_reason", lambda *a: "stub")
+    ranked = [c["extended_balls"] for c in ik.rank_extensions(p, goal, v, ik.parse_free(free))]
+    assert len(ranked) > 2
+    out = ik_result(p, goal, v, free=free, max_starts=1, max_extensions=what_if.MAX_EXTENSIONS)
+    assert counts == ranked[:2] and out["attempts"] == 2
+    counts.clear()
+    ik_result(p, goal, v, free=free, max_starts=1)
+    assert counts == ranked
