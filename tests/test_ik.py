@@ -127,6 +127,7 @@ def _in_region(ik):
     return check
 
 
+@pytest.mark.slow  # 30 s: the quick subset (-m "not slow") stays under 3 minutes; the full suite runs it
 def test_round_trip_place_magnet(problem):
     pp = _placement_problem(problem)
     goals = reachable_goals(pp, "sequential", 3, seed=SEED + 2, place_magnet=True)
