@@ -455,6 +455,11 @@ def test_second_look_starts_order_and_replacement(monkeypatch):
         assert sl["attempts"] and sl["attempts"][-1]["start"].startswith("second look: cold rank 3")
 
 
+def _front_index(v, K: int) -> int:
+    """The index k of a front-plane direction v = (cos a, sin a, 0), a = 2 pi k / K."""
+    return int(round(math.atan2(v[1], v[0]) * K / (2 * math.pi))) % K
+
+
 def _stub_attempt(v, status, stable, start, free) -> dict:
     """An IK attempt as `dexterity_search.solve_direction` returns it, for the stubbed-solver
     tests of the circle search (converged IK point, forward re-solve solved; met or a saddle)."""
@@ -486,7 +491,7 @@ def test_circle_continues_through_a_saddle_before_any_cold_start(monkeypatch):
         return _stub_attempt(v, status, stable, src, free)
 
     def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
-        k = int(round(math.degrees(math.atan2(v[1], v[0])) / 60.0)) % K
+        k = _front_index(v, K)
         kind = "continuation" if neighbours else ("hint" if hints else "cold")
         calls.append((k, kind))
         if k == 1:  # only a saddle, from anywhere
@@ -521,7 +526,7 @@ def test_circle_never_repeats_a_continuation_from_the_same_ik_point(monkeypatch)
     pairs, alive = [], []
 
     def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
-        k = int(round(math.degrees(math.atan2(v[1], v[0])) / 60.0)) % K
+        k = _front_index(v, K)
         for nb in neighbours:
             pairs.append((k, id(nb["_rep"])))
             alive.append(nb["_rep"])
@@ -555,7 +560,7 @@ def test_neighbouring_circle_starts_stand_in_for_cold_starts(monkeypatch):
     calls = []
 
     def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
-        k = int(round(math.degrees(math.atan2(v[1], v[0])) / 60.0)) % K
+        k = _front_index(v, K)
         labels = [h["label"] for h in hints]
         kind = "continuation" if neighbours else (labels[0] if labels else "cold")
         calls.append((k, kind, max_cold))
@@ -709,7 +714,7 @@ def test_cold_directions_bounds_the_ranked_cold_starts_of_a_circle(monkeypatch):
     calls = []
 
     def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
-        k = int(round(math.degrees(math.atan2(v[1], v[0])) / 60.0)) % K
+        k = _front_index(v, K)
         kind = "continuation" if neighbours else ("hint" if hints else "cold")
         calls.append((k, kind))
         met = k == 0
