@@ -62,17 +62,30 @@ def _closer() -> Relaxation:
                       "(the magnet's cylinder may come within 1 mm of the robot)", apply)
 
 
+def _nodes_for(p: Problem) -> int:
+    """Collocation intervals the problem needs at its fewest extended balls (every inner ball
+    and load point on a node, `hybrid_casadi.validation.minimum_intervals`), at least its own."""
+    from .validation import minimum_intervals
+
+    L, c = p.tube.length, p.chain
+    inside = c.total_balls - min(c.extended_balls, p.ik.extended_balls_min)
+    points = [load.s for load in p.loads] + [L - k * c.ball_diameter for k in range(inside)]
+    return max(p.solver.nodes, minimum_intervals(L, points))
+
+
 def _more_balls(extra: int) -> Relaxation:
     def apply(p: Problem) -> Problem:
         c = p.chain
-        return replace(p, chain=replace(c, total_balls=c.total_balls + extra),
+        more = replace(p, chain=replace(c, total_balls=c.total_balls + extra),
                        ik=replace(p.ik, extended_balls_max=p.ik.extended_balls_max + extra))
+        return replace(more, solver=replace(more.solver, nodes=_nodes_for(more)))
 
     def extensions(p: Problem, n: int) -> Sequence[int]:
         return tuple(sorted({n, min(n + extra, p.ik.extended_balls_max)}))
 
-    return Relaxation(f"{extra} more balls", f"chain.total_balls and ik.extended_balls_max + {extra}; "
-                      f"starts at the closest pose's extension and {extra} balls more", apply, extensions)
+    return Relaxation(f"{extra} more balls", f"chain.total_balls and ik.extended_balls_max + {extra} (solver.nodes "
+                      f"raised where the longer inner chain needs more intervals); starts at the closest pose's "
+                      f"extension and {extra} balls more", apply, extensions)
 
 
 def _tension(factor: float) -> Relaxation:

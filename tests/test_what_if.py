@@ -102,3 +102,26 @@ def test_ik_result_tries_only_the_best_ranked_extension_counts(monkeypatch):
     counts.clear()
     ik_result(p, goal, v, free=free, max_starts=1)
     assert counts == ranked
+
+
+def test_more_balls_raises_the_node_count_the_longer_inner_chain_needs():
+    """'3 more balls' on a 10-interval problem (10 balls, at least 1 extended): 13 balls leave
+    up to 12 inner ones, whose centres cut the tube into more segments than 10 intervals can
+    resolve (`tube.make_grid` refuses; the map's what-if at front 180 deg failed so); the change
+    raises solver.nodes to the fewest with which the grid at the fewest extended balls builds."""
+    from hybrid_casadi.tube import make_grid
+
+    p = load_problem(PROBLEMS / "dexterity.toml", ["solver.nodes=10"])
+    more = next(r for r in what_if.default_relaxations() if r.name == "3 more balls").apply(p)
+    L, d = p.tube.length, p.chain.ball_diameter
+    inner = more.chain.total_balls - more.ik.extended_balls_min
+    breakpoints = [L - k * d for k in range(inner)]
+    with pytest.raises(ValueError, match="cannot resolve"):
+        make_grid(L, p.solver.nodes, breakpoints)
+    make_grid(L, more.solver.nodes, breakpoints)
+    with pytest.raises(ValueError, match="cannot resolve"):  # and it is the fewest that do
+        make_grid(L, more.solver.nodes - 1, breakpoints)
+    assert more.chain.total_balls == p.chain.total_balls + 3
+    unchanged = next(r for r in what_if.default_relaxations() if r.name == "3 more balls").apply(
+        load_problem(PROBLEMS / "dexterity.toml"))  # 20 intervals already resolve 13 segments
+    assert unchanged.solver.nodes == 20
