@@ -376,8 +376,7 @@ def _att(**kw):
 
 def test_classify_miss_categories():
     """Each category from attempts built to have it; precedence as documented."""
-    p = load_problem(PROBLEMS / "dexterity.toml")
-    free = parse_free(ALL + ",magnet-position")
+    p, free = _all_free()
     goal, v = np.array([0.025, 0.0, 0.110]), ds.direction_of("front", 0.0)
     c = ds.classify_miss
     saddle = _att(position_error=2e-5, direction_error=1e-3, stable=False)
@@ -404,8 +403,7 @@ def test_second_look_starts_order_and_replacement(monkeypatch):
     mirror images of the solved directions next to its mirror direction, then the nearest
     solved neighbours' own inputs, then the ranked cold candidates beyond the search's;
     a solved start replaces the entry, an unsolved direction gets a category."""
-    p = load_problem(PROBLEMS / "dexterity.toml")
-    free = parse_free(ALL + ",magnet-position")
+    p, free = _all_free()
     K = 8
     goal = np.array([0.025, 0.0, 0.110])
 
@@ -455,6 +453,12 @@ def test_second_look_starts_order_and_replacement(monkeypatch):
         assert sl["attempts"] and sl["attempts"][-1]["start"].startswith("second look: cold rank 3")
 
 
+def _all_free():
+    """problems/dexterity.toml and every IK input free (the magnet placed too): the set-up of
+    the stubbed-solver circle and second-look tests."""
+    return load_problem(PROBLEMS / "dexterity.toml"), parse_free(ALL + ",magnet-position")
+
+
 def _front_index(v, K: int) -> int:
     """The index k of a front-plane direction v = (cos a, sin a, 0), a = 2 pi k / K."""
     return int(round(math.atan2(v[1], v[0]) * K / (2 * math.pi))) % K
@@ -482,8 +486,7 @@ def test_circle_continues_through_a_saddle_before_any_cold_start(monkeypatch):
     solver: 0 deg is met cold, 60 deg only at a saddle, 120..300 deg by continuation; the
     cold starts go to 0 deg first and to 60 deg only after every continuation (not to 120)."""
 
-    p = load_problem(PROBLEMS / "dexterity.toml")
-    free = parse_free(ALL + ",magnet-position")
+    p, free = _all_free()
     K = 6
     calls = []
 
@@ -520,8 +523,7 @@ def test_circle_never_repeats_a_continuation_from_the_same_ik_point(monkeypatch)
     direction converges to a saddle from anywhere (a fresh IK point each time); recorded: the
     start points handed to every continuation (kept alive, so their ids stay theirs)."""
 
-    p = load_problem(PROBLEMS / "dexterity.toml")
-    free = parse_free(ALL + ",magnet-position")
+    p, free = _all_free()
     K = 6
     pairs, alive = [], []
 
@@ -554,8 +556,7 @@ def test_neighbouring_circle_starts_stand_in_for_cold_starts(monkeypatch):
     solver: 0..120 deg met (from the neighbour's start or by continuation), 180-300 deg only
     saddles from anywhere."""
 
-    p = load_problem(PROBLEMS / "dexterity.toml")
-    free = parse_free(ALL + ",magnet-position")
+    p, free = _all_free()
     K = 6
     calls = []
 
@@ -608,8 +609,7 @@ def test_coupled_circle_is_seeded_from_the_sequential_circle(monkeypatch):
     the sequential model itself are not seeded."""
     from types import SimpleNamespace
 
-    p = load_problem(PROBLEMS / "dexterity.toml")
-    free = parse_free(ALL + ",magnet-position")
+    p, free = _all_free()
     K = 4
     calls = []
 
@@ -708,8 +708,7 @@ def test_cold_directions_bounds_the_ranked_cold_starts_of_a_circle(monkeypatch):
     direction but 0 deg is only ever a saddle, so each one asks for a cold start; with no cap
     all K get one, with a cap of 2 exactly two do and the rest say why they got none."""
 
-    p = load_problem(PROBLEMS / "dexterity.toml")
-    free = parse_free(ALL + ",magnet-position")
+    p, free = _all_free()
     K = 6
     calls = []
 
