@@ -270,7 +270,8 @@ def dexterity(problem: Problem, target, plane: str = "both", directions: int = 2
 
 def workspace(problem: Problem, model: str = "closed-form", *, r_values=None, depths=None,
               directions: int = 24, free=None, scheduler: str | None = None, workers: int = 1,
-              out=None, force: bool = False, r_continuation: bool = False, cold_directions="default"):
+              out=None, force: bool = False, r_continuation: bool = False, cold_directions="default",
+              fill: bool = True):
     """The dexterous workspace: alpha_M(r), beta_M(r) (paper section IV, Fig. 3(c)).
 
     Parameters
@@ -291,6 +292,9 @@ def workspace(problem: Problem, model: str = "closed-form", *, r_values=None, de
     cold_directions : int or None
         ``--cold-directions`` (default `hybrid_casadi.mech_workspace.DEFAULT_COLD_DIRECTIONS`;
         None: every unmet direction).
+    fill : bool
+        The fill pass: unmet directions walked from the met ones of the neighbouring r
+        (default True; ``--no-fill`` switches it off).
 
     Examples
     --------
@@ -310,6 +314,7 @@ def workspace(problem: Problem, model: str = "closed-form", *, r_values=None, de
     with make_engine(scheduler, workers) as engine:
         doc = mech_workspace.compute(problem, model, r_values=r_values, depths=depths, directions=directions,
                                      free=free, engine=engine, out=out, force=force, r_continuation=r_continuation,
+                                     fill=fill,
                                      cold_directions=(mech_workspace.DEFAULT_COLD_DIRECTIONS
                                                       if cold_directions == "default" else cold_directions))
     return Result(doc)

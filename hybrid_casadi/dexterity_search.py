@@ -107,11 +107,12 @@ def solve_direction(problem: Problem, goal, v, model: str, free: frozenset[str],
         best["_attempts"] = tried
         return out["status"] == "solved"
 
-    for nb in neighbours:
+    for nb in neighbours:  # with "goal": a solution at another target, walked to this one
         prob_n = _with_extension(problem, nb["extended_balls"])
         out = ikmod._attempt(prob_n, goal, v, model, free, False, 0, from_rep=nb["_rep"],
-                             from_dir=nb["direction"])
-        out["start"] = f"continuation from {math.degrees(nb['angle']):.1f} deg"
+                             from_dir=nb["direction"], from_goal=nb.get("goal"))
+        out["start"] = (f"continuation from {math.degrees(nb['angle']):.1f} deg" if nb.get("goal") is None else
+                        f"{WALKED} ({', '.join(f'{1e3 * c:.1f}' for c in nb['goal'])}) mm")
         steps.append((nb["angle"], out))
         if consider(out):
             return best, steps
@@ -629,6 +630,108 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
             second_look(problem, goal, entries, model, free, max_cold=max(1, max_cold))
     _family_ends(problem, entries, steps, angles)
     return entries
+
+
+# ---------------------------------------------------------------------- the fill pass
+WALKED = "walked from the target"
+"""Start label of a direction met by walking a neighbouring target's solution (`fill_circle`)."""
+
+
+def fill_circle(problem: Problem, target, plane: str, entries: list[dict], neighbours, model: str = "sequential",
+                free=None) -> tuple[list[dict], dict]:
+    """Fill a solved circle's unmet directions from the circles of nearby targets (the
+    mechanics workspace's fill pass, `hybrid_casadi.mech_workspace.compute`).
+
+    A family of equilibria moves continuously with the target, but a circle's own search
+    finds it only if one of its few cold starts lands on it (the side circles of the paper's
+    robot met 0-14 of 24 in a map and 18-23 of 24 alone, a few micrometres of target apart).
+    For each unmet direction k whose entry is met in a neighbouring circle (nearest first):
+    that entry's inputs are solved again at its own target (an IK from its exact solution,
+    `solve_direction`'s hint), then the goal is walked to ``target`` in steps of at most
+    `ik.GOAL_STEP` (warm IK steps, `ik._direction_path` with ``from_goal``), and the end point
+    re-solved forward as every attempt is (stable, within 0.1 mm and 0.5 degree, clearance).
+    A direction met this way is continued round the circle both ways through the unmet
+    directions next to it (one failed step ends a side). Where nothing is met the entry is
+    left as it was.
+
+    Parameters
+    ----------
+    problem : Problem
+    target : (3,) array_like
+        This circle's target, m.
+    plane : {"front", "side"}
+    entries : list of dict
+        This circle's entries (`solve_circle`, K of them).
+    neighbours : sequence of (target, entries)
+        The circles of the same plane and K at nearby targets (m), nearest first.
+    model, free
+        As for `solve_circle`.
+
+    Returns
+    -------
+    (list of dict, dict)
+        The entries (the filled ones replaced: start "walked from the target (x, y, z) mm"
+        or "continuation from ... deg", ``seconds`` the fill's time at that direction) and
+        a report: ``filled`` (angles, rad, met by walking), ``spread`` (angles met by
+        continuation from those), ``tried`` (walks started), ``seconds``.
+    """
+    free = ikmod.parse_free(free)
+    goal = np.asarray(target, float)
+    K = len(entries)
+    out_entries = list(entries)
+    vs = [direction_of(plane, e["angle"]) for e in entries]
+    alive: dict[int, dict] = {}  # k -> a met attempt of this pass, with its IK point
+    report = {"filled": [], "spread": [], "tried": 0, "seconds": 0.0}
+    t_fill = time.perf_counter()
+
+    def met(k):
+        return out_entries[k]["status"] == "solved"
+
+    def take(k, out, seconds, how):
+        e = _entry(plane, entries[k]["angle"], vs[k], out, entries[k]["seconds"] + seconds)
+        e["attempts"] = list(entries[k].get("attempts") or []) + out.pop("_attempts", [])
+        out_entries[k] = e
+        alive[k] = out
+        report[how].append(float(entries[k]["angle"]))
+
+    def spread(k):
+        for side in (+1, -1):
+            j = k
+            while not met((j + side) % K) and (j + side) % K != k:
+                nxt = (j + side) % K
+                src = {"_rep": alive[j]["_rep"], "direction": alive[j]["direction"],
+                       "extended_balls": alive[j]["extended_balls"], "angle": entries[j]["angle"]}
+                t0 = time.perf_counter()
+                out, _ = solve_direction(problem, goal, vs[nxt], model, free, neighbours=[src], max_cold=0)
+                if out is None or out["status"] != "solved":
+                    break
+                take(nxt, out, time.perf_counter() - t0, "spread")
+                j = nxt
+
+    with ipopt_print_level(problem.solver.print_level):
+        for k in range(K):
+            if met(k):
+                continue
+            for nb_target, nb_entries in neighbours:
+                if met(k):
+                    break
+                if len(nb_entries) != K or nb_entries[k]["status"] != "solved":
+                    continue
+                report["tried"] += 1
+                t0 = time.perf_counter()
+                nb_goal = np.asarray(nb_target, float)
+                hint = seed_hint(problem, nb_entries[k], WALKED)
+                there, _ = solve_direction(problem, nb_goal, vs[k], model, free, hints=[hint], max_cold=0)
+                if there is None or "_rep" not in there or not there["_rep"].success:
+                    continue
+                src = {"_rep": there["_rep"], "direction": vs[k], "extended_balls": there["extended_balls"],
+                       "angle": entries[k]["angle"], "goal": nb_goal}
+                out, _ = solve_direction(problem, goal, vs[k], model, free, neighbours=[src], max_cold=0)
+                if out is not None and out["status"] == "solved":
+                    take(k, out, time.perf_counter() - t0, "filled")
+                    spread(k)
+    report["seconds"] = time.perf_counter() - t_fill
+    return out_entries, report
 
 
 # ---------------------------------------------------------------------- the second look

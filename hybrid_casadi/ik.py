@@ -450,7 +450,8 @@ def magnet_starts(problem: Problem, goal, goal_dir, tube_tip) -> list[dict]:
 # ---------------------------------------------------------------------- solve
 def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
              place_magnet: bool = False, warm: bool = False, start: int = 0, initial: dict | None = None,
-             *, free=None, hint: dict | None = None, from_rep=None, from_dir=None, hold_magnet: bool = False):
+             *, free=None, hint: dict | None = None, from_rep=None, from_dir=None, from_goal=None,
+             hold_magnet: bool = False):
     """Solve the IK NLP; returns (ik model, report, inputs dict, parameters, nodes, solution).
 
     `warm` starts from the last solution of the same structure; otherwise, or when that
@@ -458,7 +459,8 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
     variable blocks, e.g. another IK model's solution) when given, or `hint` (inputs:
     tensions, phi, insertion, magnet_position, magnet_direction) through a forward solve.
     `from_rep` (a `SolveReport` of the same structure, e.g. a neighbouring direction's)
-    is a warm start, walked from its goal direction `from_dir` to `goal_dir` (`_direction_path`). ``free`` is the
+    is a warm start, walked from its goal direction `from_dir` to `goal_dir` and, with
+    ``from_goal`` (m), from its goal to ``goal`` (`_direction_path`). ``free`` is the
     set of free inputs (`parse_free`; ``place_magnet`` adds magnet-position); ``hold_magnet``
     keeps a placed magnet at ``problem.magnet.position`` (its bounds closed)."""
     if not problem.has_chain or problem.magnet is None:
@@ -483,7 +485,7 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
         lbx[held] = ubx[held] = np.asarray(problem.magnet.position, float) / problem.tube.length
     rep = None
     if from_rep is not None:
-        rep = _direction_path(ikm, p, lbx, ubx, from_rep, from_dir, goal_dir)
+        rep = _direction_path(ikm, p, lbx, ubx, from_rep, from_dir, goal_dir, from_goal)
     elif warm and ikm.last is not None:
         rep = ikm.nlp.solve(ikm.last.x, ikm.anchored(p, ikm.last.x), lbx, ubx, lam_g0=ikm.last.lam_g,
                             lam_x0=ikm.last.lam_x,
@@ -538,9 +540,10 @@ term (`PROX_WEIGHT`) a 15 deg step takes 5-12 iterations (the paper robot, every
 exact field); 45 deg steps fail, 5 deg steps cost 3 times as much per degree (2026-12-15)."""
 
 
-def direction_steps(a, b, max_step: float = PATH_STEP) -> list[np.ndarray]:
+def direction_steps(a, b, max_step: float = PATH_STEP, min_steps: int = 1) -> list[np.ndarray]:
     """Unit directions from ``a`` (excluded) to ``b`` (included) along a great circle, in equal
-    steps of at most ``max_step`` (rad); opposite directions turn through a perpendicular.
+    steps of at most ``max_step`` (rad) and at least ``min_steps`` of them; opposite directions
+    turn through a perpendicular.
 
     Examples
     --------
@@ -548,11 +551,13 @@ def direction_steps(a, b, max_step: float = PATH_STEP) -> list[np.ndarray]:
     >>> steps = direction_steps(np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.radians(15))
     >>> len(steps), np.allclose(steps[-1], [0, 1, 0])
     (6, True)
+    >>> len(direction_steps(np.array([1.0, 0, 0]), np.array([1.0, 0, 0]), min_steps=3))
+    3
     """
     a = np.asarray(a, float) / np.linalg.norm(a)
     b = np.asarray(b, float) / np.linalg.norm(b)
     angle = math.acos(float(np.clip(a @ b, -1.0, 1.0)))
-    steps = max(1, math.ceil(angle / max_step))
+    steps = max(1, int(min_steps), math.ceil(angle / max_step))
     if angle > math.pi - 1e-6:  # opposite: any great circle; one through a perpendicular w
         e = np.eye(3)[int(np.argmin(np.abs(a)))]
         w = np.cross(a, e) / np.linalg.norm(np.cross(a, e))
@@ -562,21 +567,34 @@ def direction_steps(a, b, max_step: float = PATH_STEP) -> list[np.ndarray]:
         out = [(math.sin((1 - k / steps) * angle) * a + math.sin(k / steps * angle) * b) / math.sin(angle)
                for k in range(1, steps + 1)]
     else:
-        out = [b]
+        out = [b] * steps
     return [u / np.linalg.norm(u) for u in out]
 
 
-def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir):
+GOAL_STEP = 1e-3
+"""m: largest move of the goal per warm step of `_direction_path` when it also walks the goal
+(``from_goal``: a neighbouring target's solution, the mechanics workspace's fill pass). On the
+paper's robot (every input free, exact field) an 11-step walk over 10.6 mm took 1.7-2 s."""
+
+
+def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir, from_goal=None):
     """Warm continuation from a neighbouring solution: the goal direction is turned from
-    `from_dir` to `goal_dir` in steps of at most `PATH_STEP` (great-circle), each a warm
-    IPOPT solve at the real objective scales from the previous primal-dual point (at most
-    `PATH_MAX_ITER` iterations; a step that fails is redone by `_continuation` from the
-    last point reached)."""
+    `from_dir` to `goal_dir` in steps of at most `PATH_STEP` (great-circle) and, with
+    ``from_goal`` (that solution's goal, m), the goal moved on the straight line from it to the
+    goal of ``p`` in steps of at most `GOAL_STEP`, together; each step a warm IPOPT solve at
+    the real objective scales from the previous primal-dual point (at most `PATH_MAX_ITER`
+    iterations; a step that fails is redone by `_continuation` from the last point reached)."""
     i = ikm.par.slice("ik_goal_direction").start
+    ig = ikm.par.slice("ik_goal").start
+    goal = np.array(p[ig:ig + 3], dtype=float)
     a = np.asarray(goal_dir, float) if from_dir is None else np.asarray(from_dir, float)
-    for u in direction_steps(a, goal_dir):
+    walk = 0 if from_goal is None else math.ceil(float(np.linalg.norm(goal - np.asarray(from_goal))) / GOAL_STEP)
+    dirs = direction_steps(a, goal_dir, min_steps=max(1, walk))
+    for j, u in enumerate(dirs, start=1):
         pk = np.array(p, dtype=float)
         pk[i:i + 3] = u
+        if from_goal is not None:
+            pk[ig:ig + 3] = np.asarray(from_goal, float) + (goal - np.asarray(from_goal, float)) * j / len(dirs)
         new = ikm.nlp.solve(rep.x, ikm.anchored(pk, rep.x), lbx, ubx, lam_g0=rep.lam_g,
                             lam_x0=rep.lam_x)  # capped
         if not new.success:  # the soft-then-stiff continuation from the last point reached
@@ -798,7 +816,8 @@ def family(fwd: dict, problem: Problem) -> str | None:
     return "chain_up" if s > 0 else "chain_down"
 
 
-def _attempt(problem, goal, v, model, free, warm, start, hint=None, from_rep=None, from_dir=None) -> dict:
+def _attempt(problem, goal, v, model, free, warm, start, hint=None, from_rep=None, from_dir=None,
+             from_goal=None) -> dict:
     place_magnet = "magnet-position" in free
     initial = None
     if place_magnet and not warm and from_rep is None:
@@ -813,7 +832,8 @@ def _attempt(problem, goal, v, model, free, warm, start, hint=None, from_rep=Non
                                      free=free - {"magnet-position"}, hint=hint)
         initial = fixed_sol
     ikm, rep, inputs, p, nodes_s, sol = solve_ik(problem, goal, v, model, False, warm, start, initial,
-                                                 free=free, hint=hint, from_rep=from_rep, from_dir=from_dir)
+                                                 free=free, hint=hint, from_rep=from_rep, from_dir=from_dir,
+                                                 from_goal=from_goal)
     out = attempt_result(problem, goal, v, model, free, ikm, rep, inputs, p, sol)
     out["_rep"] = rep  # the IK's own solution (warm starts of neighbours); not JSON
     return out

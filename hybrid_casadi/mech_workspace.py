@@ -228,6 +228,60 @@ def circle_task(problem: Problem, target, plane: str, directions: int, model: st
             "worker": {"pid": os.getpid(), "nlp_builds": after - before, "nlp_cached": after}}
 
 
+FILL_VERSION = 1
+"""Version of the fill pass's tasks (`fill_task`), part of their fingerprints."""
+
+
+def fill_task(problem: Problem, target, plane: str, circle: dict, neighbours: list, model: str,
+              free: Sequence[str]) -> dict:
+    """One fill task (runs in a worker): a finished circle's unmet directions walked from the
+    met ones of its neighbours in r (`hybrid_casadi.dexterity_search.fill_circle`). Never raises.
+
+    ``circle``: the circle task's result; ``neighbours``: (target m, circle task result) of
+    the same plane, nearest first. Returns ``{"status": "done", "directions": [...], "fill":
+    {"filled", "spread", "tried", "seconds"}, "seconds", "worker"}`` or ``{"status":
+    "failed", "reason"}``."""
+    _limit_threads()
+    t0 = time.perf_counter()
+    before = _nlp_count()
+    try:
+        _reset_warm_state()
+        from .dexterity_search import fill_circle
+
+        nbs = [(t, r["directions"]) for t, r in neighbours if r.get("status") == "done" and r.get("directions")]
+        entries, report = fill_circle(problem, target, plane, circle["directions"], nbs, model, tuple(free))
+    except Exception as exc:  # noqa: BLE001 - a task reports, the run goes on
+        return {"status": "failed", "reason": " ".join(f"{type(exc).__name__}: {exc}".split()),
+                "seconds": time.perf_counter() - t0}
+    after = _nlp_count()
+    return {"status": "done", "directions": entries, "fill": report, "seconds": time.perf_counter() - t0,
+            "worker": {"pid": os.getpid(), "nlp_builds": after - before, "nlp_cached": after}}
+
+
+def fill_candidates(results: dict, by_place: dict, depths, r_values, planes) -> list:
+    """The fill pass's tasks: per circle with an unmet direction that a neighbour in r (same
+    depth and plane) meets, ``(key, circle key, [neighbour keys, nearest first])``."""
+    out = []
+    n = len(r_values)
+    for zi in range(len(depths)):
+        for plane in planes:
+            for i in range(n):
+                key = by_place[zi, i, plane][0]
+                res = results.get(key) or {}
+                if res.get("status") != "done":
+                    continue
+                nbs = [by_place[zi, j, plane][0] for j in sorted((i - 1, i + 1), key=lambda j: (
+                    abs(r_values[j] - r_values[i]) if 0 <= j < n else math.inf, j)) if 0 <= j < n]
+                nbs = [k for k in nbs if (results.get(k) or {}).get("status") == "done"]
+                mine = res["directions"]
+                if any(e["status"] != "solved" and any(len(results[k]["directions"]) == len(mine)
+                                                       and results[k]["directions"][a]["status"] == "solved"
+                                                       for k in nbs)
+                       for a, e in enumerate(mine)):
+                    out.append((f"{key}_fill", key, nbs))
+    return out
+
+
 def geometric_circle(problem: Problem, target, plane: str, directions: int,
                      free: Sequence[str]) -> tuple[list[bool], list[bool]]:
     """Which directions of a circle the straight-chain geometry reaches (a cheap reference).
@@ -358,7 +412,7 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
             free: Sequence[str] | str | None = None, engine=None, out=None, force: bool = False,
             progress: bool = False, planes: Sequence[str] = PLANES, max_cold: int = DEFAULT_MAX_COLD,
             stored_only: bool = False, cold_directions: int | None = DEFAULT_COLD_DIRECTIONS,
-            r_continuation: bool = False) -> dict:
+            r_continuation: bool = False, fill: bool = True) -> dict:
     """The mechanics dexterous workspace (``workspace --model``): met direction arcs against r.
 
     Parameters
@@ -402,6 +456,12 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
         False: every circle on its own, all at once. Measured on the paper's robot
         (docs/workspace.md): the neighbour's start often lands on a saddle family at the new
         r, and the in-band front circles took 10-20 times as long as on their own.
+    fill : bool
+        The fill pass (``--no-fill`` switches it off): once every circle is done, each circle
+        with an unmet direction that a neighbouring circle in r meets gets a second task
+        (`fill_task`, all of them at once): those solutions walked to its target in 1 mm
+        steps and continued round the circle (`hybrid_casadi.dexterity_search.fill_circle`).
+        Its entries replace the circle's; ``points[].fill`` reports what it met.
 
     Returns
     -------
@@ -411,7 +471,8 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
         ``depth`` m, ``plane``, ``met`` (angles of the met directions, rad), ``largest_arc``,
         ``met_measure``, ``closed_form_range`` (rad), ``geometric_met`` and
         ``geometric_fold_met`` (rad: the directions the straight-chain geometry reaches,
-        `geometric_circle`; mechanics models only), ``statuses``, ``task``), ``closed_form``
+        `geometric_circle`; mechanics models only), ``statuses``, ``task``, ``fill``: null
+        or the fill task's ``filled``/``spread`` angles (rad), ``tried``, ``seconds``), ``closed_form``
         (``r`` m, ``alpha_M``, ``beta_M`` rad on a fine grid), ``run`` (engine, tasks
         computed and reused, wall ``seconds``, ``solves``, ``solves_per_second``), ``units``.
 
@@ -502,6 +563,8 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
     fps = {s[0]: s[1] for s in specs}
     t0 = time.perf_counter()
     bar = _progress(len(specs), len(reused), progress)
+    fills: dict = {}  # circle key -> its fill task's result
+    computed_fills = 0
     try:
         def task(s):  # started from its neighbour's stored result, or after that task
             before = pred_key.get(s[0])
@@ -517,20 +580,48 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
                 store.save(key, fps[key], res)
             bar.set_postfix_str(key)
             bar.update(1)
+        if fill and model in MECH_MODELS and not stored_only:
+            fill_todo = []
+            for fkey, ckey, nbs in fill_candidates(results, by_place, depths, r_values, planes):
+                fps[fkey] = fingerprint({"fill": FILL_VERSION, "circle": fps[ckey],
+                                         "neighbours": [fps[k] for k in nbs]})
+                res = None if store is None or force else store.load(fkey, fps[fkey], finished=("done",))
+                if res is not None:
+                    fills[ckey] = res
+                    reused.append(fkey)
+                else:
+                    fill_todo.append((fkey, ckey, nbs))
+            args_of = {s[0]: s[2] for s in specs}
+            tasks = [(fkey, (problem, args_of[ckey][1], args_of[ckey][2], results[ckey],
+                             [(args_of[k][1], results[k]) for k in nbs], model, free))
+                     for fkey, ckey, nbs in fill_todo]
+            circle_of = {fkey: ckey for fkey, ckey, _ in fill_todo}
+            bar.total = (bar.total or 0) + len(tasks)
+            for fkey, res in engine.run(fill_task, tasks):
+                fills[circle_of[fkey]] = res
+                if store is not None:
+                    store.save(fkey, fps[fkey], res)
+                bar.set_postfix_str(fkey)
+                bar.update(1)
+            computed_fills = len(tasks)
     finally:
         bar.close()
     wall = time.perf_counter() - t0
-    doc_out = _document(problem, model, free, depths, directions, specs, results, r_values)
+    doc_out = _document(problem, model, free, depths, directions, specs, results, r_values, fills)
     doc_out["max_cold"] = max_cold
     doc_out["cold_directions"] = cold_directions
     solves = sum(len(results[s[0]].get("directions") or []) for s in todo if s[0] in results)
     doc_out["run"] = {**engine.describe(), "tasks": len(specs), "computed": len(todo), "reused": len(reused),
+                      "fill_tasks": len(fills), "fill_computed": computed_fills,
                       "seconds": wall, "solves": solves,
                       "solves_per_second": solves / wall if wall > 0 and solves else None,
                       "nlp_builds": {str(p): n for p, n in _builds(results, todo).items()}}
     if store is not None and not stored_only:  # a report of a running run leaves its manifest alone
-        store.write_manifest({s[0]: {"fingerprint": s[1], "status": results.get(s[0], {}).get("status"),
-                                     "file": f"tasks/{s[0]}.json"} for s in specs},
+        tasks_done = {s[0]: {"fingerprint": s[1], "status": results.get(s[0], {}).get("status"),
+                             "file": f"tasks/{s[0]}.json"} for s in specs}
+        tasks_done |= {f"{ckey}_fill": {"fingerprint": fps[f"{ckey}_fill"], "status": res.get("status"),
+                                        "file": f"tasks/{ckey}_fill.json"} for ckey, res in fills.items()}
+        store.write_manifest(tasks_done,
                              model=model, free=list(free), directions=directions, depths=depths,
                              r=[float(r) for r in r_values], run=doc_out["run"])
     if store is not None:
@@ -592,7 +683,7 @@ def _progress(total: int, initial: int, enabled: bool):
                 disable=not (enabled and sys.stderr.isatty()), dynamic_ncols=True)
 
 
-def _document(problem, model, free, depths, directions, specs, results, r_values) -> dict:
+def _document(problem, model, free, depths, directions, specs, results, r_values, fills=None) -> dict:
     alpha, beta = closed_form_ranges(problem, r_values)
     cf_range = {}
     for i, r in enumerate(r_values):
@@ -606,7 +697,10 @@ def _document(problem, model, free, depths, directions, specs, results, r_values
     for key, _fp, _args, z, r, plane in specs:
         geo.setdefault((z, r, plane), ([False] * directions, [False] * directions))
         res = results.get(key) or {"status": "failed", "reason": "no result"}
-        entries = res.get("directions") or []
+        filled = (fills or {}).get(key)
+        if filled is not None and filled.get("status") != "done":
+            filled = None  # a failed fill task leaves the circle as it was
+        entries = (filled or res).get("directions") or []
         met_flags = [e["status"] == "solved" for e in entries]
         largest, measure = arcs(met_flags) if entries else (None, None)
         angles = circle_angles(directions)
@@ -621,6 +715,7 @@ def _document(problem, model, free, depths, directions, specs, results, r_values
             "statuses": [e["status"] for e in entries],
             "task": {"key": key, "status": res.get("status"), "reason": res.get("reason"),
                      "seconds": res.get("seconds")},
+            "fill": None if filled is None else filled["fill"] | {"task_seconds": filled.get("seconds")},
         })
     grid = np.linspace(0.0, float(max(np.max(r_values) * 1.1, 1e-6)), 241)
     ga, gb = closed_form_ranges(problem, grid)

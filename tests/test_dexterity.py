@@ -731,3 +731,84 @@ def test_cold_directions_bounds_the_ranked_cold_starts_of_a_circle(monkeypatch):
     assert skipped and all("cold starts skipped: 2 cold directions tried" in e["reason"] for e in skipped)
     with pytest.raises(ProblemError, match="cold-directions"):
         ds.solve_circle(p, target, "front", K, "sequential", free, cold_directions=0)
+
+
+# ---------------------------------------------------------------------- the fill pass (walked targets)
+def test_goal_walk_reaches_a_nearby_goal_built_reachable():
+    """`solve_ik(from_rep, from_dir, from_goal)`: a solution at goal A, walked (1 mm steps,
+    direction turned together) to goal B, meets B; A and B are forward solves of two input
+    sets 0.8 N of tension apart (reachable by construction), and the found inputs, solved
+    forward independently, give B and its direction."""
+    p = load_problem(PAPER, ["solver.nodes=10"])
+    free = ikmod.parse_free(None)
+    goals = []
+    for t in (3.0, 3.8):
+        f = forward_result(with_inputs(p, [t], 0.3, (0.0, 0.8, 0.6)), "sequential")
+        assert f["status"] == "solved" and f["stable"]
+        goals.append((np.asarray(f["tip"]), np.asarray(f["tip_direction"])))
+    (ga, va), (gb, vb) = goals
+    assert 2e-3 < np.linalg.norm(gb - ga) < 1e-2  # a walk of several steps
+    first = ikmod._attempt(p, ga, va, "sequential", free, False, 0)
+    assert first["status"] == "solved"
+    steps = []
+    real = ikmod.IKModel.anchored
+
+    def count(self, pk, x, *a, **k):
+        steps.append(np.array(pk[self.par.slice("ik_goal")]))
+        return real(self, pk, x, *a, **k)
+
+    ikmod.IKModel.anchored = count
+    try:
+        out = ikmod._attempt(p, gb, vb, "sequential", free, False, 0, from_rep=first["_rep"], from_dir=va,
+                             from_goal=ga)
+    finally:
+        ikmod.IKModel.anchored = real
+    assert out["status"] == "solved", out["reason"]
+    assert len(steps) == math.ceil(np.linalg.norm(gb - ga) / ikmod.GOAL_STEP)
+    assert np.max(np.linalg.norm(np.diff(np.array([ga] + steps), axis=0), axis=1)) <= ikmod.GOAL_STEP + 1e-12
+    f = forward_result(with_inputs(p, out["tendon_tensions"], out["base_rotation"], out["magnet"]["direction"]),
+                       "sequential")
+    assert np.linalg.norm(np.asarray(f["tip"]) - gb) < POS_TOL
+    assert math.acos(float(np.clip(np.asarray(f["tip_direction"]) @ vb, -1, 1))) < DIR_TOL
+
+
+def test_fill_circle_walks_neighbours_and_spreads(monkeypatch):
+    """`fill_circle` (stubbed solver, K = 6): direction 1 is met by walking the neighbouring
+    circle's solution (rebuilt at that circle's target, then walked to this one) and continued
+    to 2, where the next step (to 3) fails and that side ends; 5 walks from the second
+    neighbour (the first one does not meet it there); 4 is unmet in both neighbours and keeps
+    its entry; 0 was met and is not touched."""
+    p, free = _all_free()
+    K, here, near, far = 6, [0.03, 0.0, 0.11], [0.02, 0.0, 0.11], [0.04, 0.0, 0.11]
+    calls = []
+
+    def entry(k, status):
+        return {"angle": 2 * math.pi * k / K, "status": status, "seconds": 1.0, "attempts": [],
+                "tendon_tensions": [1.0], "base_rotation": 0.0, "insertion": 0.01, "extended_balls": 4,
+                "magnet": {"position": [0.05, 0.0, 0.2], "direction": [0.0, 1.0, 0.0]}, "start": "cold",
+                "tip": [0.0, 0.0, 0.1], "reason": None if status == "solved" else "x"}
+
+    mine = [entry(0, "solved")] + [entry(k, "unreachable") for k in range(1, K)]
+    first = [entry(k, "solved" if k == 1 else "unreachable") for k in range(K)]
+    second = [entry(k, "solved" if k in (1, 5) else "unreachable") for k in range(K)]
+
+    def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
+        k = _front_index(v, K)
+        at = tuple(np.round(goal, 4))
+        kind = "rebuild" if hints else ("walk" if neighbours and neighbours[0].get("goal") is not None
+                                       else "continuation")
+        calls.append((k, kind, at))
+        ok = (kind == "rebuild" or (kind == "walk" and at == tuple(here))
+              or (kind == "continuation" and k == 2))
+        return _stub_attempt(v, "solved" if ok else "unreachable", True, kind, free), []
+
+    monkeypatch.setattr(ds, "solve_direction", fake)
+    out, report = ds.fill_circle(p, here, "front", mine, [(near, first), (far, second)], "sequential", free)
+    assert [e["status"] for e in out] == ["solved", "solved", "solved", "unreachable", "unreachable", "solved"]
+    assert out[0] is mine[0] and out[4] is mine[4]
+    assert report["filled"] == pytest.approx([2 * math.pi * k / K for k in (1, 5)])
+    assert report["spread"] == pytest.approx([2 * math.pi * 2 / K])
+    assert (1, "rebuild", tuple(near)) in calls and (1, "walk", tuple(here)) in calls
+    assert (3, "continuation", tuple(here)) in calls and (4, "walk", tuple(here)) not in calls
+    assert (5, "rebuild", tuple(far)) in calls and (5, "rebuild", tuple(near)) not in calls
+    assert report["tried"] == 2

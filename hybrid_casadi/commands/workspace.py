@@ -19,7 +19,7 @@ EXAMPLES = [
 ]
 
 MECH_OPTIONS = ("r_values", "depth", "depths", "directions", "free", "max_cold", "cold_directions", "scheduler",
-                "workers", "out", "force", "stored_only", "r_continuation")
+                "workers", "out", "force", "stored_only", "r_continuation", "no_fill")
 
 
 def _count(text: str) -> int:
@@ -57,6 +57,9 @@ def register(sub) -> None:
     w.add_argument("--r-continuation", dest="r_continuation", action="store_true",
                    help="start each circle from its neighbour in r, out from the band's middle "
                         "(default: every circle on its own)")
+    w.add_argument("--no-fill", dest="no_fill", action="store_true",
+                   help="no fill pass (default: once the circles are done, their unmet directions are walked "
+                        "from the met ones of the neighbouring r)")
     w.add_argument("--scheduler", default=None, metavar="ADDRESS|local",
                    help="Dask: 'local' (a LocalCluster on 127.0.0.1) or tcp://HOST:PORT")
     w.add_argument("--workers", type=_count, default=None, metavar="N",
@@ -111,6 +114,7 @@ def _run_mechanics(problem, args) -> int:
                          out=args.out or "out/workspace", force=args.force, progress=True,
                          max_cold=mw.DEFAULT_MAX_COLD if args.max_cold is None else args.max_cold,
                          stored_only=args.stored_only, r_continuation=args.r_continuation,
+                         fill=not args.no_fill,
                          cold_directions=(mw.DEFAULT_COLD_DIRECTIONS if args.cold_directions is None
                                           else None if args.cold_directions == "all" else args.cold_directions))
     if args.json:
