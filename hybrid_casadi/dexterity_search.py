@@ -312,6 +312,28 @@ def _entry(plane: str, angle: float, v, out: dict, seconds: float) -> dict:
     return e
 
 
+def beyond_reach_circle(problem: Problem, target, plane: str, directions: int, model: str = "sequential",
+                        free=None) -> list[dict] | None:
+    """The entries of a circle whose target no pose of the robot reaches (`ik.outside_reach`:
+    farther from every base than the tube and the longest chain, or inside the tube at its
+    base): every direction unreachable with that reason and the closed form's closest pose,
+    no solve. None when the target is not ruled out (the mechanics workspace's circles there
+    are solved by `solve_circle`, which refuses such a target)."""
+    free = ikmod.parse_free(free)
+    goal = np.asarray(target, float)
+    why = ikmod.outside_reach(problem, goal, free)
+    if why is None:
+        return None
+    out = []
+    for k in range(int(directions)):
+        a = 2 * math.pi * k / int(directions)
+        v = direction_of(plane, a)
+        e = _entry(plane, a, v, ikmod._unreachable_at_once(problem, goal, v, model, why, 0.0), 0.0)
+        e["attempts"] = []
+        out.append(e)
+    return out
+
+
 def solve_circle(problem: Problem, target, plane: str, directions: int, model: str = "sequential",
                  free=None, *, max_cold: int = 2, both_ways: bool = True,
                  mirrors: bool = True, second_look_on: bool = False,
@@ -682,6 +704,8 @@ def fill_circle(problem: Problem, target, plane: str, entries: list[dict], neigh
     vs = [direction_of(plane, e["angle"]) for e in entries]
     alive: dict[int, dict] = {}  # k -> a met attempt of this pass, with its IK point
     report = {"filled": [], "spread": [], "tried": 0, "seconds": 0.0}
+    if ikmod.outside_reach(problem, goal, free) is not None:
+        return out_entries, report  # no pose reaches the target (`beyond_reach_circle`)
     t_fill = time.perf_counter()
 
     def met(k):

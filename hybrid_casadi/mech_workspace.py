@@ -214,12 +214,14 @@ def circle_task(problem: Problem, target, plane: str, directions: int, model: st
             entries = closed_form_circle(problem, target, plane, directions)
         else:
             _reset_warm_state()
-            from .dexterity_search import solve_circle
+            from .dexterity_search import beyond_reach_circle, solve_circle
 
             near = (neighbour or {}).get("directions") if (neighbour or {}).get("status") == "done" else None
-            entries = solve_circle(problem, target, plane, directions, model, tuple(free), max_cold=max_cold,
-                                   cold_directions=cold_directions,
-                                   neighbour_entries=near if near and len(near) == directions else None)
+            entries = beyond_reach_circle(problem, target, plane, directions, model, tuple(free))
+            if entries is None:  # a target beyond reach is a finished circle of unreachable directions
+                entries = solve_circle(problem, target, plane, directions, model, tuple(free), max_cold=max_cold,
+                                       cold_directions=cold_directions,
+                                       neighbour_entries=near if near and len(near) == directions else None)
     except Exception as exc:  # noqa: BLE001 - a task reports, the run goes on
         return {"status": "failed", "reason": " ".join(f"{type(exc).__name__}: {exc}".split()),
                 "seconds": time.perf_counter() - t0}

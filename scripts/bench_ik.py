@@ -8,11 +8,11 @@ Per model (sequential, coupled):
 * warm: a path of 30 nearby goals (forward solves of slowly varying inputs), solved in order
   with warm=True: `solve_ik(..., warm=True)` and `ik_result(..., warm=True)` timed separately.
 
-* circle (``--circle K``): the dexterity continuation of hybrid_casadi/dexterity_search.py on
-  problems/dexterity.toml (exact field, every input free) at the target (25, 0, 110) mm: one
-  cold solve of the first front-view direction, then K - 1 warm steps of 360/K deg around the
-  circle (`solve_ik(from_rep=...)`, each turned in steps of at most 5 deg), the NLP time and
-  the round trip (forward re-solve + stability) timed apart.
+* circle (``--circle K``): the circle search of hybrid_casadi/dexterity_search.py
+  (`solve_circle`: continuation both ways, ranked cold starts, mirror images) on
+  problems/dexterity.toml (exact field, every input free, 10 intervals) at the target
+  (25, 0, 110) mm, front plane: the warm IK solves (continuation from a neighbour) and the
+  cold ones timed apart, the circle's wall time and met count.
 
     python scripts/bench_ik.py [--models sequential,coupled] [--goals 20] [--path 30] [--circle K]
 """
@@ -115,43 +115,48 @@ def bench(problem, model, n_goals, n_path, seed):
     print(f"  goal >= 20 warm solves/s: {'met' if rate >= 20 else 'NOT met'} ({rate:.1f})")
 
 
-def bench_circle(model: str, K: int, field: str = "exact") -> None:
+def bench_circle(model: str, K: int, field: str = "exact", nodes: int = 10) -> None:
+    """The circle search itself (`dexterity_search.solve_circle`, the unit of a dexterity run
+    and of a workspace task) at (25, 0, 110) mm, front plane, every input free: each IK NLP
+    solve timed by kind, warm (a continuation from a neighbour's solution, `solve_ik` with
+    ``from_rep``) or cold (from a start), and the circle's wall time and met count."""
     from hybrid_casadi import dexterity_search as ds
     from hybrid_casadi import ik as ikmod
 
-    problem = load_problem(ROOT / "problems" / "dexterity.toml", [f'magnet.field="{field}"'])
-    free = ikmod.parse_free("tension,rotation,magnet-direction,magnet-position,insertion,extension")
-    goal = np.array([0.025, 0.0, 0.110])
-    t0 = time.perf_counter()
-    out, _ = ds.solve_direction(problem, goal, ds.direction_of("front", 0.0), model, free, max_cold=3)
-    cold = time.perf_counter() - t0
-    print(f"{model}, {field} field: circle of {K} front-view directions at {goal.tolist()} m")
-    print(f"  cold (first direction, with NLP builds): {cold:.1f} s, {out['status']}, start {out['start']}")
-    if out["status"] != "solved":
-        return
-    t_nlp, t_rt, ok, prev, v_prev = [], [], 0, out, ds.direction_of("front", 0.0)
-    for k in range(1, K):
-        v = ds.direction_of("front", 2 * math.pi * k / K)
-        prob_n = ds._with_extension(problem, prev["extended_balls"])
-        t1 = time.perf_counter()
-        ikm, rep, inputs, p, _, sol = ikmod.solve_ik(prob_n, goal, v, model, free=free,
-                                                     from_rep=prev["_rep"], from_dir=v_prev)
-        t2 = time.perf_counter()
-        r = ikmod.attempt_result(prob_n, goal, v, model, free, ikm, rep, inputs, p, sol)
-        t3 = time.perf_counter()
-        t_nlp.append(t2 - t1)
-        t_rt.append(t3 - t2)
-        print(f"  step {k}: {r['status']}, NLP {t2 - t1:.2f} s, iterations {rep.iterations}", flush=True)
-        if r["status"] != "solved" and not (r["forward"] or {}).get("stable"):
-            continue  # the next step starts from the last stable pose
-        ok += r["status"] == "solved"
-        r["_rep"] = rep
-        prev, v_prev = r, v
-    if t_nlp:
-        print(f"  warm steps: {ok}/{len(t_nlp)} solved; NLP median {1e3 * statistics.median(t_nlp):.0f} ms "
-              f"-> {len(t_nlp) / sum(t_nlp):.1f} IK solves/s; with the round trip "
-              f"{len(t_nlp) / (sum(t_nlp) + sum(t_rt)):.1f} directions/s "
-              f"(round trip median {1e3 * statistics.median(t_rt):.0f} ms)")
+    problem = load_problem(ROOT / "problems" / "dexterity.toml",
+                           [f'magnet.field="{field}"', f"solver.nodes={nodes}"])
+    free = "tension,rotation,magnet-direction,magnet-position,insertion,extension"
+    goal = [0.025, 0.0, 0.110]
+    times: dict[str, list[float]] = {"warm": [], "cold": []}
+    ok = {"warm": 0, "cold": 0}
+    real = ikmod.solve_ik
+
+    def timed(*a, **k):
+        t0 = time.perf_counter()
+        out = real(*a, **k)
+        kind = "warm" if k.get("from_rep") is not None else "cold"
+        times[kind].append(time.perf_counter() - t0)
+        ok[kind] += bool(out[1].success)
+        return out
+
+    ikmod.solve_ik = timed
+    try:
+        t0 = time.perf_counter()
+        entries = ds.solve_circle(problem, goal, "front", K, model, free)
+        wall = time.perf_counter() - t0
+    finally:
+        ikmod.solve_ik = real
+    met = sum(e["status"] == "solved" for e in entries)
+    print(f"{model}, {field} field, {nodes} intervals: circle of {K} front-view directions at {goal} m")
+    print(f"  met {met}/{K} in {wall:.1f} s wall ({K / wall:.2f} directions/s, NLP builds included)")
+    for kind in ("warm", "cold"):
+        t = times[kind]
+        if t:
+            print(f"  {kind} IK solves: {len(t)} ({ok[kind]} converged), median {1e3 * statistics.median(t):.0f} ms, "
+                  f"total {sum(t):.1f} s -> {len(t) / sum(t):.1f} per s")
+    if times["warm"]:
+        rate = len(times["warm"]) / sum(times["warm"])
+        print(f"  goal >= 20 warm IK solves/s: {'met' if rate >= 20 else 'NOT met'} ({rate:.1f})")
 
 
 def main(argv=None):

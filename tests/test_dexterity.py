@@ -812,3 +812,21 @@ def test_fill_circle_walks_neighbours_and_spreads(monkeypatch):
     assert (3, "continuation", tuple(here)) in calls and (4, "walk", tuple(here)) not in calls
     assert (5, "rebuild", tuple(far)) in calls and (5, "rebuild", tuple(near)) not in calls
     assert report["tried"] == 2
+
+
+def test_a_target_beyond_reach_is_a_circle_of_unreachable_directions():
+    """A map's circle at a target farther from every base than tube + longest chain (the
+    paper's robot without insertion at r = 76 mm, z = 110 mm: 0.1338 m > 0.1333 m) is K
+    unreachable directions with that reason and no solve (it was a failed task); a target in
+    reach is left to the search (None)."""
+    p = load_problem(PROBLEMS / "dexterity.toml")
+    free = "tension,rotation,magnet-direction,magnet-position,extension"
+    far = [0.0761106, 0.0, 0.110]
+    base = np.asarray(p.tube.base_position)
+    reach = p.tube.length + p.ik.extended_balls_max * p.chain.ball_diameter
+    assert np.linalg.norm(np.asarray(far) - base) > reach * (1 + 1e-3) + POS_TOL  # the independent check
+    entries = ds.beyond_reach_circle(p, far, "side", 4, "sequential", free)
+    assert [e["status"] for e in entries] == ["unreachable"] * 4
+    assert all("farther than the robot reaches" in e["reason"] for e in entries)
+    assert [e["angle"] for e in entries] == pytest.approx([0, math.pi / 2, math.pi, 3 * math.pi / 2])
+    assert ds.beyond_reach_circle(p, far, "side", 4, "sequential", free + ",insertion") is None
