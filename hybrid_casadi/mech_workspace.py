@@ -260,9 +260,17 @@ def fill_task(problem: Problem, target, plane: str, circle: dict, neighbours: li
             "worker": {"pid": os.getpid(), "nlp_builds": after - before, "nlp_cached": after}}
 
 
-def fill_candidates(results: dict, by_place: dict, depths, r_values, planes) -> list:
-    """The fill pass's tasks: per circle with an unmet direction that a neighbour in r (same
-    depth and plane) meets, ``(key, circle key, [neighbour keys, nearest first])``."""
+FILL_ROUNDS = 3
+"""At most this many fill rounds: a round's new solutions start the next round's walks into the
+circles next to them (on the paper's robot's side view a circle filled 0 -> 18 of 24 offers
+directions its own neighbours miss)."""
+
+
+def fill_candidates(results: dict, by_place: dict, depths, r_values, planes, changed=None) -> list:
+    """The fill tasks of one round: per circle with an unmet direction that a neighbour in r
+    (same depth and plane) meets, and (``changed``: the circles whose entries the last round
+    changed; None: the first round) one such neighbour among those, ``(circle key, [neighbour
+    keys, nearest first])``."""
     out = []
     n = len(r_values)
     for zi in range(len(depths)):
@@ -276,12 +284,76 @@ def fill_candidates(results: dict, by_place: dict, depths, r_values, planes) -> 
                     abs(r_values[j] - r_values[i]) if 0 <= j < n else math.inf, j)) if 0 <= j < n]
                 nbs = [k for k in nbs if (results.get(k) or {}).get("status") == "done"]
                 mine = res["directions"]
-                if any(e["status"] != "solved" and any(len(results[k]["directions"]) == len(mine)
-                                                       and results[k]["directions"][a]["status"] == "solved"
-                                                       for k in nbs)
-                       for a, e in enumerate(mine)):
-                    out.append((f"{key}_fill", key, nbs))
+
+                def offers(k, mine=mine):
+                    theirs = results[k]["directions"]
+                    return len(theirs) == len(mine) and any(
+                        e["status"] != "solved" and theirs[a]["status"] == "solved" for a, e in enumerate(mine))
+
+                if any(offers(k) and (changed is None or k in changed) for k in nbs):
+                    out.append((key, nbs))
     return out
+
+
+def _fill_rounds(engine, problem, model, free, specs, by_place, depths, r_values, planes, results,
+                 store, force, reused, bar) -> tuple[dict, int, dict]:
+    """The fill pass (`compute`'s ``fill``): up to `FILL_ROUNDS` rounds of `fill_task`s, all
+    tasks of a round at once; round n's task of circle KEY is ``KEY_fill`` (n = 1) or
+    ``KEY_filln``, its fingerprint that of the circle's and its neighbours' current results.
+    Returns (circle key -> its last fill result, with the rounds' reports merged; fill tasks
+    computed; task key -> its ``fingerprint`` and ``status``)."""
+    from .runs import fingerprint
+
+    current = dict(results)
+    cur_fp = {s[0]: s[1] for s in specs}
+    args_of = {s[0]: s[2] for s in specs}
+    fills: dict = {}
+    task_fps: dict = {}
+    computed = 0
+    changed = None
+    for rnd in range(1, FILL_ROUNDS + 1):
+        todo, got = [], {}
+        for ckey, nbs in fill_candidates(current, by_place, depths, r_values, planes, changed):
+            fkey = f"{ckey}_fill" if rnd == 1 else f"{ckey}_fill{rnd}"
+            fp = fingerprint({"fill": FILL_VERSION, "circle": cur_fp[ckey], "neighbours": [cur_fp[k] for k in nbs]})
+            task_fps[fkey] = fp
+            res = None if store is None or force else store.load(fkey, fp, finished=("done",))
+            if res is not None:
+                got[ckey] = (fkey, res)
+                reused.append(fkey)
+            else:
+                todo.append((fkey, ckey, nbs))
+        tasks = [(fkey, (problem, args_of[ckey][1], args_of[ckey][2], current[ckey],
+                         [(args_of[k][1], current[k]) for k in nbs], model, free)) for fkey, ckey, nbs in todo]
+        circle_of = {fkey: ckey for fkey, ckey, _ in todo}
+        bar.total = (bar.total or 0) + len(tasks)
+        for fkey, res in engine.run(fill_task, tasks):
+            got[circle_of[fkey]] = (fkey, res)
+            if store is not None:
+                store.save(fkey, task_fps[fkey], res)
+            bar.set_postfix_str(fkey)
+            bar.update(1)
+        computed += len(tasks)
+        changed = set()
+        for ckey, (fkey, res) in got.items():
+            task_fps[fkey] = {"fingerprint": task_fps[fkey], "status": res.get("status")}
+            if res.get("status") != "done":
+                continue  # a failed fill task leaves the circle as it was
+            before = fills.get(ckey, {}).get("fill") or {"filled": [], "spread": [], "tried": 0, "seconds": 0.0,
+                                                         "task_seconds": 0.0, "rounds": 0}
+            rep = res["fill"]
+            merged = {"filled": before["filled"] + rep["filled"], "spread": before["spread"] + rep["spread"],
+                      "tried": before["tried"] + rep["tried"], "seconds": before["seconds"] + rep["seconds"],
+                      "task_seconds": before["task_seconds"] + (res.get("seconds") or 0.0),
+                      "rounds": before["rounds"] + 1}
+            fills[ckey] = dict(res, fill=merged)
+            if rep["filled"] or rep["spread"]:
+                current[ckey] = res
+                cur_fp[ckey] = task_fps[fkey]["fingerprint"]
+                changed.add(ckey)
+        if not changed:
+            break
+    return fills, computed, task_fps
 
 
 def geometric_circle(problem: Problem, target, plane: str, directions: int,
@@ -460,10 +532,11 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
         r, and the in-band front circles took 10-20 times as long as on their own.
     fill : bool
         The fill pass (``--no-fill`` switches it off): once every circle is done, each circle
-        with an unmet direction that a neighbouring circle in r meets gets a second task
-        (`fill_task`, all of them at once): those solutions walked to its target in 1 mm
-        steps and continued round the circle (`hybrid_casadi.dexterity_search.fill_circle`).
-        Its entries replace the circle's; ``points[].fill`` reports what it met.
+        with an unmet direction that a neighbouring circle in r meets gets a fill task
+        (`fill_task`, all of a round at once): those solutions walked to its target in 1 mm
+        steps and continued round the circle (`hybrid_casadi.dexterity_search.fill_circle`);
+        the circles next to one it changed get another round (`FILL_ROUNDS`). The entries
+        replace the circle's; ``points[].fill`` reports what the rounds met.
 
     Returns
     -------
@@ -474,7 +547,8 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
         ``met_measure``, ``closed_form_range`` (rad), ``geometric_met`` and
         ``geometric_fold_met`` (rad: the directions the straight-chain geometry reaches,
         `geometric_circle`; mechanics models only), ``statuses``, ``task``, ``fill``: null
-        or the fill task's ``filled``/``spread`` angles (rad), ``tried``, ``seconds``), ``closed_form``
+        or the fill rounds' ``filled``/``spread`` angles (rad), ``tried``, ``seconds``,
+        ``task_seconds``, ``rounds``), ``closed_form``
         (``r`` m, ``alpha_M``, ``beta_M`` rad on a fine grid), ``run`` (engine, tasks
         computed and reused, wall ``seconds``, ``solves``, ``solves_per_second``), ``units``.
 
@@ -565,8 +639,8 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
     fps = {s[0]: s[1] for s in specs}
     t0 = time.perf_counter()
     bar = _progress(len(specs), len(reused), progress)
-    fills: dict = {}  # circle key -> its fill task's result
-    computed_fills = 0
+    fills: dict = {}  # circle key -> its last fill task's result (`_fill_rounds`)
+    computed_fills, fill_fps = 0, {}
     try:
         def task(s):  # started from its neighbour's stored result, or after that task
             before = pred_key.get(s[0])
@@ -583,29 +657,8 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
             bar.set_postfix_str(key)
             bar.update(1)
         if fill and model in MECH_MODELS and not stored_only:
-            fill_todo = []
-            for fkey, ckey, nbs in fill_candidates(results, by_place, depths, r_values, planes):
-                fps[fkey] = fingerprint({"fill": FILL_VERSION, "circle": fps[ckey],
-                                         "neighbours": [fps[k] for k in nbs]})
-                res = None if store is None or force else store.load(fkey, fps[fkey], finished=("done",))
-                if res is not None:
-                    fills[ckey] = res
-                    reused.append(fkey)
-                else:
-                    fill_todo.append((fkey, ckey, nbs))
-            args_of = {s[0]: s[2] for s in specs}
-            tasks = [(fkey, (problem, args_of[ckey][1], args_of[ckey][2], results[ckey],
-                             [(args_of[k][1], results[k]) for k in nbs], model, free))
-                     for fkey, ckey, nbs in fill_todo]
-            circle_of = {fkey: ckey for fkey, ckey, _ in fill_todo}
-            bar.total = (bar.total or 0) + len(tasks)
-            for fkey, res in engine.run(fill_task, tasks):
-                fills[circle_of[fkey]] = res
-                if store is not None:
-                    store.save(fkey, fps[fkey], res)
-                bar.set_postfix_str(fkey)
-                bar.update(1)
-            computed_fills = len(tasks)
+            fills, computed_fills, fill_fps = _fill_rounds(engine, problem, model, free, specs, by_place, depths,
+                                                           r_values, planes, results, store, force, reused, bar)
     finally:
         bar.close()
     wall = time.perf_counter() - t0
@@ -621,8 +674,7 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
     if store is not None and not stored_only:  # a report of a running run leaves its manifest alone
         tasks_done = {s[0]: {"fingerprint": s[1], "status": results.get(s[0], {}).get("status"),
                              "file": f"tasks/{s[0]}.json"} for s in specs}
-        tasks_done |= {f"{ckey}_fill": {"fingerprint": fps[f"{ckey}_fill"], "status": res.get("status"),
-                                        "file": f"tasks/{ckey}_fill.json"} for ckey, res in fills.items()}
+        tasks_done |= {fkey: t | {"file": f"tasks/{fkey}.json"} for fkey, t in fill_fps.items()}
         store.write_manifest(tasks_done,
                              model=model, free=list(free), directions=directions, depths=depths,
                              r=[float(r) for r in r_values], run=doc_out["run"])
@@ -717,7 +769,7 @@ def _document(problem, model, free, depths, directions, specs, results, r_values
             "statuses": [e["status"] for e in entries],
             "task": {"key": key, "status": res.get("status"), "reason": res.get("reason"),
                      "seconds": res.get("seconds")},
-            "fill": None if filled is None else filled["fill"] | {"task_seconds": filled.get("seconds")},
+            "fill": None if filled is None else filled["fill"],
         })
     grid = np.linspace(0.0, float(max(np.max(r_values) * 1.1, 1e-6)), 241)
     ga, gb = closed_form_ranges(problem, grid)

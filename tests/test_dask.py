@@ -248,12 +248,13 @@ def test_workspace_circles_start_from_their_neighbour_in_r(monkeypatch, tmp_path
 
 def test_fill_pass_gets_the_neighbours_in_r_and_resumes(monkeypatch, tmp_path):
     """The fill pass: once the circles are done, a circle with an unmet direction that a
-    neighbouring circle in r (same plane) meets gets one fill task with those neighbours,
-    nearest first; its entries replace the circle's in workspace.json; a rerun reuses the
-    fill tasks; ``fill=False`` runs none. Stubbed circles: at r = 10, 20, 35 mm, direction 0
-    is met only at 10 mm, direction 1 nowhere."""
+    neighbouring circle in r (same plane) meets gets a fill task with those neighbours,
+    nearest first; a circle next to one the round changed gets the next round; the entries
+    replace the circle's in workspace.json; a rerun reuses every fill task; ``fill=False``
+    runs none. Stubbed circles at r = 10, 20, 35 mm: direction 0 is met only at 10 mm,
+    direction 1 nowhere; round 1 fills 20 mm from 10 mm, round 2 fills 35 mm from 20 mm."""
     p = hc.load_problem(PAPER)
-    got = {}
+    calls = []
 
     def circle(problem, target, plane, directions, model, free, max_cold, cold_directions, neighbour=None):
         r = round(target[0], 4)
@@ -262,29 +263,34 @@ def test_fill_pass_gets_the_neighbours_in_r_and_resumes(monkeypatch, tmp_path):
         return {"status": "done", "directions": entries, "seconds": 0.0}
 
     def fill(problem, target, plane, res, neighbours, model, free):
-        got[(round(target[0], 4), plane)] = [round(t[0], 4) for t, _ in neighbours]
-        entries = [dict(e, status="solved") if k == 0 else e for k, e in enumerate(res["directions"])]
+        calls.append((float(round(target[0], 4)), plane, [float(round(t[0], 4)) for t, _ in neighbours]))
+        met0 = any(r["directions"][0]["status"] == "solved" for _, r in neighbours)
+        entries = [dict(e, status="solved") if k == 0 and met0 else e for k, e in enumerate(res["directions"])]
         return {"status": "done", "directions": entries, "seconds": 0.0,
-                "fill": {"filled": [0.0], "spread": [], "tried": 1, "seconds": 0.0}}
+                "fill": {"filled": [0.0] if met0 else [], "spread": [], "tried": 1, "seconds": 0.0}}
 
     monkeypatch.setattr(mw, "circle_task", circle)
     monkeypatch.setattr(mw, "fill_task", fill)
     r = [0.01, 0.02, 0.035]
     doc = mw.compute(p, "sequential", r, directions=4, out=tmp_path)
-    assert got == {(0.02, plane): [0.01, 0.035] for plane in mw.PLANES}  # 35 mm: its neighbour misses 0 too
+    for plane in mw.PLANES:
+        assert [c for c in calls if c[1] == plane] == [(0.02, plane, [0.01, 0.035]), (0.035, plane, [0.02])]
     by = {(q["r"], q["plane"]): q for q in doc["points"]}
     assert by[0.02, "front"]["statuses"] == ["solved", "unreachable", "solved", "solved"]
-    assert by[0.02, "front"]["fill"]["filled"] == [0.0] and by[0.035, "front"]["fill"] is None
-    assert by[0.035, "side"]["statuses"][0] == "unreachable"
-    assert doc["run"]["fill_tasks"] == 2 and doc["run"]["fill_computed"] == 2
+    assert by[0.035, "side"]["statuses"][0] == "solved" and by[0.01, "front"]["fill"] is None
+    assert by[0.035, "front"]["fill"]["filled"] == [0.0] and by[0.035, "front"]["fill"]["rounds"] == 1
+    assert doc["run"]["fill_tasks"] == 4 and doc["run"]["fill_computed"] == 4
     written = json.loads((tmp_path / "workspace.json").read_text())
     assert written["points"] == json.loads(json.dumps(doc["points"]))
-    got.clear()
+    assert sorted(f.name for f in (tmp_path / "tasks").glob("*fill*")) == sorted(
+        f"{mw._task_key(mw.default_depth(p), x, plane)}_fill{n}.json"
+        for x, n in ((0.02, ""), (0.035, "2")) for plane in mw.PLANES)
+    calls.clear()
     again = mw.compute(p, "sequential", r, directions=4, out=tmp_path)
-    assert got == {} and again["run"]["computed"] == 0 and again["run"]["fill_computed"] == 0
+    assert calls == [] and again["run"]["computed"] == 0 and again["run"]["fill_computed"] == 0
     assert again["points"] == doc["points"]
     plain = mw.compute(p, "sequential", r, directions=4, fill=False)
-    assert got == {} and all(q["fill"] is None for q in plain["points"])
+    assert calls == [] and all(q["fill"] is None for q in plain["points"])
     assert {(q["r"], q["plane"]): q["statuses"][0] for q in plain["points"]}[0.02, "front"] == "unreachable"
 
 
