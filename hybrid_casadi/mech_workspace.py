@@ -296,10 +296,11 @@ def fill_candidates(results: dict, by_place: dict, depths, r_values, planes, cha
 
 
 def _fill_rounds(engine, problem, model, free, specs, by_place, depths, r_values, planes, results,
-                 store, force, reused, bar) -> tuple[dict, int, dict]:
+                 store, force, reused, bar, stored_only: bool = False) -> tuple[dict, int, dict]:
     """The fill pass (`compute`'s ``fill``): up to `FILL_ROUNDS` rounds of `fill_task`s, all
     tasks of a round at once; round n's task of circle KEY is ``KEY_fill`` (n = 1) or
-    ``KEY_filln``, its fingerprint that of the circle's and its neighbours' current results.
+    ``KEY_filln``, its fingerprint that of the circle's and its neighbours' current results
+    (``stored_only``: only the fill tasks already in the store, nothing computed).
     Returns (circle key -> its last fill result, with the rounds' reports merged; fill tasks
     computed; task key -> its ``fingerprint`` and ``status``)."""
     from .runs import fingerprint
@@ -324,7 +325,8 @@ def _fill_rounds(engine, problem, model, free, specs, by_place, depths, r_values
             else:
                 todo.append((fkey, ckey, nbs))
         tasks = [(fkey, (problem, args_of[ckey][1], args_of[ckey][2], current[ckey],
-                         [(args_of[k][1], current[k]) for k in nbs], model, free)) for fkey, ckey, nbs in todo]
+                         [(args_of[k][1], current[k]) for k in nbs], model, free)) for fkey, ckey, nbs in todo
+                 if not stored_only]
         circle_of = {fkey: ckey for fkey, ckey, _ in todo}
         bar.total = (bar.total or 0) + len(tasks)
         for fkey, res in engine.run(fill_task, tasks):
@@ -656,9 +658,10 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
                 store.save(key, fps[key], res)
             bar.set_postfix_str(key)
             bar.update(1)
-        if fill and model in MECH_MODELS and not stored_only:
+        if fill and model in MECH_MODELS:
             fills, computed_fills, fill_fps = _fill_rounds(engine, problem, model, free, specs, by_place, depths,
-                                                           r_values, planes, results, store, force, reused, bar)
+                                                           r_values, planes, results, store, force, reused, bar,
+                                                           stored_only)
     finally:
         bar.close()
     wall = time.perf_counter() - t0

@@ -250,8 +250,8 @@ def test_fill_pass_gets_the_neighbours_in_r_and_resumes(monkeypatch, tmp_path):
     """The fill pass: once the circles are done, a circle with an unmet direction that a
     neighbouring circle in r (same plane) meets gets a fill task with those neighbours,
     nearest first; a circle next to one the round changed gets the next round; the entries
-    replace the circle's in workspace.json; a rerun reuses every fill task; ``fill=False``
-    runs none. Stubbed circles at r = 10, 20, 35 mm: direction 0 is met only at 10 mm,
+    replace the circle's in workspace.json; a rerun reuses every fill task (and
+    ``stored_only`` reports them); ``fill=False`` runs none. Stubbed circles at r = 10, 20, 35 mm: direction 0 is met only at 10 mm,
     direction 1 nowhere; round 1 fills 20 mm from 10 mm, round 2 fills 35 mm from 20 mm."""
     p = hc.load_problem(PAPER)
     calls = []
@@ -289,6 +289,8 @@ def test_fill_pass_gets_the_neighbours_in_r_and_resumes(monkeypatch, tmp_path):
     again = mw.compute(p, "sequential", r, directions=4, out=tmp_path)
     assert calls == [] and again["run"]["computed"] == 0 and again["run"]["fill_computed"] == 0
     assert again["points"] == doc["points"]
+    stored = mw.compute(p, "sequential", r, directions=4, out=tmp_path, stored_only=True)  # the filled map
+    assert calls == [] and [q["statuses"] for q in stored["points"]] == [q["statuses"] for q in doc["points"]]
     plain = mw.compute(p, "sequential", r, directions=4, fill=False)
     assert calls == [] and all(q["fill"] is None for q in plain["points"])
     assert {(q["r"], q["plane"]): q["statuses"][0] for q in plain["points"]}[0.02, "front"] == "unreachable"
