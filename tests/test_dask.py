@@ -251,8 +251,9 @@ def test_fill_pass_gets_the_neighbours_in_r_and_resumes(monkeypatch, tmp_path):
     neighbouring circle in r (same plane) meets gets a fill task with those neighbours,
     nearest first; a circle next to one the round changed gets the next round; the entries
     replace the circle's in workspace.json; a rerun reuses every fill task (and
-    ``stored_only`` reports them); ``fill=False`` runs none. Stubbed circles at r = 10, 20, 35 mm: direction 0 is met only at 10 mm,
-    direction 1 nowhere; round 1 fills 20 mm from 10 mm, round 2 fills 35 mm from 20 mm."""
+    ``stored_only`` reports them); ``fill=False`` runs none. Stubbed circles at r = 10, 20,
+    35 mm: direction 0 is met only at 10 mm, direction 1 nowhere; round 1 fills 20 mm from
+    10 mm, round 2 fills 35 mm from 20 mm."""
     p = hc.load_problem(PAPER)
     calls = []
 
