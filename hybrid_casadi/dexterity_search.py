@@ -107,12 +107,12 @@ def solve_direction(problem: Problem, goal, v, model: str, free: frozenset[str],
         best["_attempts"] = tried
         return out["status"] == "solved"
 
-    for nb in neighbours:  # with "goal": a solution at another target, walked to this one
+    for nb in neighbours:  # with "walk_from": a solution at that target (m), walked to this one
         prob_n = _with_extension(problem, nb["extended_balls"])
         out = ikmod._attempt(prob_n, goal, v, model, free, False, 0, from_rep=nb["_rep"],
-                             from_dir=nb["direction"], from_goal=nb.get("goal"))
-        out["start"] = (f"continuation from {math.degrees(nb['angle']):.1f} deg" if nb.get("goal") is None else
-                        f"{WALKED} ({', '.join(f'{1e3 * c:.1f}' for c in nb['goal'])}) mm")
+                             from_dir=nb["direction"], from_goal=nb.get("walk_from"))
+        out["start"] = (f"continuation from {math.degrees(nb['angle']):.1f} deg" if nb.get("walk_from") is None
+                        else f"{WALKED} ({', '.join(f'{1e3 * c:.1f}' for c in nb['walk_from'])}) mm")
         steps.append((nb["angle"], out))
         if consider(out):
             return best, steps
@@ -749,7 +749,7 @@ def fill_circle(problem: Problem, target, plane: str, entries: list[dict], neigh
                 if there is None or "_rep" not in there or not there["_rep"].success:
                     continue
                 src = {"_rep": there["_rep"], "direction": vs[k], "extended_balls": there["extended_balls"],
-                       "angle": entries[k]["angle"], "goal": nb_goal}
+                       "angle": entries[k]["angle"], "walk_from": nb_goal}
                 out, _ = solve_direction(problem, goal, vs[k], model, free, neighbours=[src], max_cold=0)
                 if out is not None and out["status"] == "solved":
                     take(k, out, time.perf_counter() - t0, "filled")

@@ -795,7 +795,7 @@ def test_fill_circle_walks_neighbours_and_spreads(monkeypatch):
     def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
         k = _front_index(v, K)
         at = tuple(np.round(goal, 4))
-        kind = "rebuild" if hints else ("walk" if neighbours and neighbours[0].get("goal") is not None
+        kind = "rebuild" if hints else ("walk" if neighbours and neighbours[0].get("walk_from") is not None
                                        else "continuation")
         calls.append((k, kind, at))
         ok = (kind == "rebuild" or (kind == "walk" and at == tuple(here))
@@ -830,3 +830,24 @@ def test_a_target_beyond_reach_is_a_circle_of_unreachable_directions():
     assert all("farther than the robot reaches" in e["reason"] for e in entries)
     assert [e["angle"] for e in entries] == pytest.approx([0, math.pi / 2, math.pi, 3 * math.pi / 2])
     assert ds.beyond_reach_circle(p, far, "side", 4, "sequential", free + ",insertion") is None
+
+
+def test_a_continuation_from_a_met_entry_is_not_a_goal_walk(monkeypatch):
+    """A circle's continuation starts from its met entries, which carry their own "goal":
+    that is no walk (``from_goal`` None, label "continuation from ... deg"); only a
+    neighbour with "walk_from" (the fill pass) is walked from that target."""
+    p, free = _all_free()
+    seen = []
+
+    def fake(problem, goal, v, model, fr, warm, start, hint=None, from_rep=None, from_dir=None, from_goal=None):
+        seen.append(from_goal)
+        return _stub_attempt(v, "solved", True, "x", free)
+
+    monkeypatch.setattr(ikmod, "_attempt", fake)
+    v = ds.direction_of("front", 0.0)
+    nb = _stub_attempt(v, "solved", True, "cold", free) | {"angle": math.radians(15.0)}
+    out, _ = ds.solve_direction(p, [0.025, 0.0, 0.11], v, "sequential", free, neighbours=[nb], max_cold=0)
+    assert seen == [None] and out["start"] == "continuation from 15.0 deg"
+    out, _ = ds.solve_direction(p, [0.025, 0.0, 0.11], v, "sequential", free,
+                                neighbours=[nb | {"walk_from": [0.015, 0.0, 0.11]}], max_cold=0)
+    assert seen[-1] == [0.015, 0.0, 0.11] and out["start"] == f"{ds.WALKED} (15.0, 0.0, 110.0) mm"
