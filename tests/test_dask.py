@@ -344,9 +344,9 @@ def test_mechanics_workspace_on_cluster_matches_serial_and_builds_once(cluster, 
 
 
 def test_killed_worker_loses_no_result(cluster, tmp_path):
-    """SIGKILL one worker process after the first result: every case still arrives (the
+    """SIGKILL one worker process at the first result with a worker busy: every case still arrives (the
     scheduler reschedules the dead worker's tasks), equal to the serial results."""
-    batch = _small_batch(tmp_path, [0.0, 2.0, 4.0, 6.0, 8.0])  # the structure of the batch test
+    batch = _small_batch(tmp_path, [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0])  # the batch test's structure
     from hybrid_casadi.batch import load_batch
 
     b = load_batch(batch)
@@ -359,12 +359,13 @@ def test_killed_worker_loses_no_result(cluster, tmp_path):
     got, killed = {}, None
     for key, record in cluster.run(solve_case, tasks):
         got[key] = record
-        if killed is None:  # kill a worker that is running a task now
+        if killed is None and len(got) < len(tasks) - 1:  # kill a worker that is running a task now
             busy = [w for w, keys in cluster.client.processing().items() if keys and w in pids]
-            assert busy, "no worker busy after the first result: the run is too short to test"
-            killed = pids[busy[0]]
-            os.kill(killed, signal.SIGKILL)
-    assert killed is not None and sorted(got) == sorted(serial)
+            if busy:  # (with warm caches both may be between tasks at a result: try at the next)
+                killed = pids[busy[0]]
+                os.kill(killed, signal.SIGKILL)
+    assert killed is not None, "no worker was busy at any result: the run is too short to test"
+    assert sorted(got) == sorted(serial)
     for key, record in got.items():
         assert record["status"] == "solved", record.get("reason")
         assert np.allclose(record["tip"], serial[key]["tip"], atol=1e-9)
