@@ -61,6 +61,7 @@ FREE_NAMES = ("tension", "rotation", "magnet-direction", "magnet-position", "ins
 """The inputs inverse kinematics may solve for (``--free``, docs/interface.md)."""
 DEFAULT_FREE = ("tension", "rotation", "magnet-direction")
 KEEPOUT_POWER = 8
+"""Exponent P of the smooth keep-out body around the magnet (`keepout_body`)."""
 PROX_WEIGHT = 1e-6
 """Weight of the proximal term of the IK objective: sum ((u - u_start) / scale)^2 over phi (rad),
 the magnet direction, the magnet position and the insertion (/ L, scale `PROX_POSITION_SCALE`).
@@ -68,7 +69,19 @@ Everything free, the goal (5 conditions) leaves a family of inputs: without it t
 is singular along that family and every warm step creeps (IPOPT: 40-300 iterations)."""
 PROX_POSITION_SCALE = 0.1
 """Positions are variables / L; 0.1 of the tube length (1 cm for the paper's robot)."""
-"""Exponent P of the smooth keep-out body around the magnet (`keepout_body`)."""
+LEAN_WARM_HESSIAN = True
+"""The warm continuation steps (`_direction_path`) solve with a Lagrangian Hessian that leaves
+out the second derivatives of the stationarity rows holding the external field
+(`IKModel.field_rows`, `solve.CompiledNLP.lean_hessian`). Those rows are the inner
+equilibrium's gradient, so their curvature is the field's third derivatives: 1.0 million of
+the exact Hessian's 1.01 million instructions with the exact field (45 thousand left). Their
+multipliers are the objective's sensitivity to the equilibrium, which vanishes where the goal
+is met (only the 1e-4 tension and 1e-6 proximal terms remain), so near a met goal the
+approximation is the exact Hessian and IPOPT's local convergence stays fast; the KKT
+conditions, hence the points accepted, are unchanged. A step that fails falls back to the
+exact-Hessian continuation as before. Paper robot, exact field, a 24-direction circle's 27
+warm steps: 8.6 against 15.2 ms an iteration, 232 against 221 iterations, the same solutions
+to 4e-7 (scaled variables) (2026-12-20)."""
 
 
 def parse_free(free=None, place_magnet: bool = False) -> frozenset[str]:
@@ -177,7 +190,15 @@ class IKModel:
             mu = var.add("ik_mu_chain", eq.numel())
             kkt_t = ca.gradient(mech.energy_tube / e_ref + ca.dot(lam_t, c), y)
             kkt_c = ca.gradient(mech.energy_chain / e_ref + ca.dot(mu, eq), z)
+            kkt = ca.vertcat(kkt_t, kkt_c)
             g_eq = [c, eq, kkt_t, kkt_c]
+        # the stationarity rows that hold the external field (they depend on the magnet's
+        # direction): their curvature is the field's third derivatives (with the exact field,
+        # nearly all of the Lagrangian Hessian's work), left out of the warm steps' Hessian
+        # (`LEAN_WARM_HESSIAN`)
+        first_kkt = sum(int(b.numel()) for b in g_eq) - int(kkt.numel())
+        field_rows = first_kkt + np.asarray(ca.jacobian_sparsity(kkt, mdir).row(), dtype=int)
+        self.field_rows = np.unique(field_rows)
         g_eq.append(ca.dot(mdir, mdir) - 1)
         goal = par.add("ik_goal", 3)
         goal_dir = par.add("ik_goal_direction", 3)
@@ -232,7 +253,8 @@ class IKModel:
         # (the continuation's second stage, a warm start from the last goal) passes
         # capped=False and keeps the full limit
         self.nlp = CompiledNLP(var.vector, par.vector, f, g, lbg, ubg, ipopt_options(tol, max_iter),
-                               warm_max_iter=PATH_MAX_ITER)
+                               warm_max_iter=PATH_MAX_ITER,
+                               lean_rows=self.field_rows if LEAN_WARM_HESSIAN else None)
         self.field_at_tip = ca.Function("field_tip", [var.vector, par.vector], [mech.field_at_tip])
         self.tip_function = ca.Function("tip", [var.vector, par.vector], [tip, tip_dir])
         self.last = None

@@ -101,10 +101,16 @@ class CompiledNLP:
     solve first tries Newton's method on the KKT conditions with the start's active set
     (`hybrid_casadi.newton`: dense up to `newton.MAX_SIZE` unknowns, else sparse), and calls
     IPOPT only when that root is not accepted.
+
+    ``lean_rows`` (indices of rows of ``g``): the capped warm solver's Lagrangian Hessian
+    leaves out those rows' second derivatives, sigma grad^2 f + sum over the other rows
+    lambda_i grad^2 g_i (`lean_hessian`); the KKT conditions, and so the points IPOPT accepts,
+    are the same as with the exact Hessian. Used by the inverse kinematics, whose chain
+    equilibrium rows carry the external field's third derivatives (`hybrid_casadi.ik.IKModel`).
     """
 
     def __init__(self, x, p, f, g, lbg, ubg, options: dict, warm_max_iter: int | None = WARM_MAX_ITER,
-                 fast: bool = False):
+                 fast: bool = False, lean_rows=None):
         t0 = time.perf_counter()
         self.nx, self.ng = x.numel(), g.numel()
         self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
@@ -115,6 +121,7 @@ class CompiledNLP:
         self.g_function = ca.Function("g", [x, p], [g])
         self.fast = bool(fast)
         self._newton: KKTNewton | SparseKKTNewton | None = None
+        self.lean_rows = None if lean_rows is None else np.asarray(lean_rows, dtype=int)
         self.build_seconds = time.perf_counter() - t0
 
     def _kind_options(self, kind: str) -> dict:
@@ -136,7 +143,24 @@ class CompiledNLP:
         # and the callers fall back to a cold start (None keeps the cold solver's limit)
         if kind == "warm" and self._warm_max_iter is not None:
             options["ipopt.max_iter"] = min(int(self._options.get("ipopt.max_iter", 500)), self._warm_max_iter)
+        if kind == "warm" and self.lean_rows is not None:
+            options["hess_lag"] = self.lean_hessian()
         return options
+
+    def lean_hessian(self) -> ca.Function:
+        """The Lagrangian Hessian without the second derivatives of the rows `lean_rows`:
+        (x, p, sigma, lambda) -> triu(sigma grad^2 f + sum_{i not lean} lambda_i grad^2 g_i),
+        in IPOPT's ``hess_lag`` form (a Gauss-Newton-type approximation in those rows: at a
+        solution where their multipliers vanish it is the exact Hessian)."""
+        d = self._nlp
+        x, g = d["x"], d["g"]
+        sigma = type(x).sym("sigma")
+        lam = type(x).sym("lambda", self.ng)
+        keep = np.setdiff1d(np.arange(self.ng), self.lean_rows).tolist()
+        lag = sigma * d["f"] + ca.dot(lam[keep], g[keep])
+        hess = ca.triu(ca.hessian(lag, x)[0])
+        return ca.Function("nlp_hess_l_lean", [x, d["p"], sigma, lam], [hess],
+                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
 
     def _get(self, kind: str, level: int | None = None):
         """The solver of a kind at an IPOPT print level (None: the options' own), built once."""

@@ -149,6 +149,12 @@ def test_warm_continuation_everything_free_meets_neighbours():
         rep_prev, v_prev = rep, v
         r = ikmod.attempt_result(prob_n, goal, v, "sequential", free, ikm, rep, inputs, p, sol)
         assert r["status"] == "solved" and r["stable"] is True, (deg, r.get("reason"))
+        # at a met goal the field rows' multipliers are small, so the warm steps' lean Hessian
+        # (ik.LEAN_WARM_HESSIAN) is close to the exact one
+        lam = np.asarray(rep.lam_g)
+        h_exact = np.array(ikm.nlp.solver.get_function("nlp_hess_l")(rep.x, p, 1.0, lam).full())
+        h_lean = np.array(ikm.nlp.lean_hessian()(rep.x, p, 1.0, lam).full())
+        assert np.linalg.norm(h_exact - h_lean) < 1e-6 * np.linalg.norm(h_exact), deg
         f = forward_result(with_inputs(prob_n, r["tendon_tensions"], r["base_rotation"], r["magnet"]["direction"],
                                        r["magnet"]["position"], r["insertion"], r["extended_balls"]), "sequential")
         assert np.linalg.norm(np.asarray(f["tip"]) - goal) < POS_TOL

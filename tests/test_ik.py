@@ -193,3 +193,32 @@ def test_cli_zero_direction_exit_2(model):
     assert proc.stdout == ""
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:"), proc.stderr
+
+
+@pytest.mark.parametrize("model, field", [("sequential", "exact"), ("coupled", "dipole")])
+def test_field_rows_are_the_stationarity_rows_the_magnet_moves(model, field):
+    """`IKModel.field_rows` (the rows whose curvature the warm steps' lean Hessian leaves out,
+    `ik.LEAN_WARM_HESSIAN`) against a numerical reference: the equality rows (but the magnet
+    direction's unit-norm row) whose value changes when the magnet direction alone is moved,
+    at a perturbed cold start of the IK. They are the chain's stationarity rows: as many as its
+    variables feel the field."""
+    from hybrid_casadi import ik as ikmod
+
+    prob = load_problem(PROBLEMS / "dexterity.toml", [f'magnet.field="{field}"', "solver.nodes=6"])
+    st, nodes_s = ikmod.ik_structure(prob, model, True, True)
+    ikm = ikmod.get_ik_model(st, prob)
+    goal, v = np.array([0.025, 0.0, 0.110]), np.array([0.0, 0.0, 1.0])
+    p = ikm.parameters(prob, nodes_s, goal, v)
+    x = ikmod._initial_point(ikm, prob, goal, v, model, 0, None)
+    x = x + 1e-3 * np.random.default_rng(3).normal(size=x.size)  # a generic point: no special zeros
+    g0 = np.asarray(ikm.nlp.g_function(x, p)).ravel()
+    moved = np.zeros(g0.size, dtype=bool)
+    for j in range(3):
+        xj = x.copy()
+        xj[ikm.var.slice("ik_magnet_direction").start + j] += 1e-3
+        moved |= np.abs(np.asarray(ikm.nlp.g_function(xj, p)).ravel() - g0) > 1e-12 * (1 + np.abs(g0))
+    n_eq = int(np.sum(np.isfinite(ikm.nlp.ubg) & (ikm.nlp.lbg == ikm.nlp.ubg)))
+    reference = np.flatnonzero(moved[:n_eq - 1])  # the last equality row: |m|^2 = 1
+    np.testing.assert_array_equal(ikm.field_rows, reference)
+    assert ikm.nlp.lean_rows is not None and np.array_equal(ikm.nlp.lean_rows, ikm.field_rows)
+    assert 0 < reference.size < n_eq / 4

@@ -4,6 +4,7 @@ back to a cold start whose answer equals an independent cold solve."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -34,3 +35,49 @@ def test_failed_warm_start_costs_at_most_the_cap_then_falls_back(monkeypatch):
     assert any(not ok for _, _, ok in warm_calls), "the warm start was expected to fail here"
     assert warm.solved and cold.solved
     np.testing.assert_allclose(warm.balls, cold.balls, atol=1e-9)
+
+
+def _lean_nlp(lean_rows):
+    """min (x0 - 1)^2 + 3 x1^2 x2 + x2^2  s.t.  x0 x1 = 0.5,  sin(x2) + x0^2 = 1.2 (hand-made)."""
+    import casadi as ca
+
+    x = ca.SX.sym("x", 3)
+    p = ca.SX.sym("p", 0)
+    f = (x[0] - 1) ** 2 + 3 * x[1] ** 2 * x[2] + x[2] ** 2
+    g = ca.vertcat(x[0] * x[1] - 0.5, ca.sin(x[2]) + x[0] ** 2 - 1.2)
+    return solve.CompiledNLP(x, p, f, g, np.zeros(2), np.zeros(2), solve.ipopt_options(1e-12, 200),
+                             lean_rows=lean_rows)
+
+
+def test_lean_hessian_leaves_out_exactly_the_chosen_rows_curvature():
+    """`CompiledNLP.lean_hessian` against the Hessian derived by hand: sigma grad^2 f +
+    lambda_0 grad^2 g_0, with row 1's curvature (lambda_1 [[2, 0, 0], [0, 0, 0], [0, 0, -sin x2]])
+    left out."""
+    nlp = _lean_nlp([1])
+    x, sigma, lam = np.array([0.7, -0.4, 0.3]), 1.7, np.array([0.9, -2.3])
+    h = np.array(nlp.lean_hessian()(x, [], sigma, lam).full())
+    x0, x1, x2 = x
+    ref = sigma * np.array([[2.0, 0, 0], [0, 6 * x2, 6 * x1], [0, 6 * x1, 2.0]])
+    ref += lam[0] * np.array([[0, 1.0, 0], [1.0, 0, 0], [0, 0, 0]])
+    np.testing.assert_allclose(h, np.triu(ref), atol=1e-14)
+    # and the exact Hessian is the lean one plus row 1's curvature
+    full = _lean_nlp(None)
+    h_full = np.array(full.solver.get_function("nlp_hess_l")(x, [], sigma, lam).full())
+    np.testing.assert_allclose(np.triu(h_full), np.triu(ref + lam[1] * np.diag([2.0, 0, -math.sin(x2)])),
+                               atol=1e-14)
+
+
+def test_capped_warm_solve_with_a_lean_hessian_meets_the_exact_kkt_point():
+    """The lean Hessian changes IPOPT's steps, not the KKT conditions: a capped warm solve
+    from a perturbed start lands on the exact-Hessian solution."""
+    exact = _lean_nlp(None)
+    ref = exact.solve(np.array([0.8, 0.6, 0.4]), [])
+    assert ref.success
+    lean = _lean_nlp([0, 1])
+    start = ref.x + np.array([0.05, -0.03, 0.04])
+    rep = lean.solve(start, [], lam_g0=ref.lam_g * 1.3)
+    assert rep.success, rep.status
+    assert lean.warm_solver.get_function("nlp_hess_l").name() == "nlp_hess_l_lean"
+    assert lean.solver.get_function("nlp_hess_l").name() == "nlp_hess_l"  # cold solves: exact
+    np.testing.assert_allclose(rep.x, ref.x, atol=1e-9)
+    np.testing.assert_allclose(rep.lam_g, ref.lam_g, atol=1e-7)
