@@ -12,7 +12,9 @@ Per model (sequential, coupled):
   (`solve_circle`: continuation both ways, ranked cold starts, mirror images) on
   problems/dexterity.toml (exact field, every input free, 10 intervals) at the target
   (25, 0, 110) mm, front plane: the warm IK solves (continuation from a neighbour) and the
-  cold ones timed apart, the circle's wall time and met count.
+  cold ones timed apart, the circle's wall time and met count; run twice from cleared
+  caches, the warm steps with the exact Hessian (the baseline) and with the lean one
+  (`ik.LEAN_WARM_HESSIAN`), and the ratio of the warm medians.
 
     python scripts/bench_ik.py [--models sequential,coupled] [--goals 20] [--path 30] [--circle K]
 """
@@ -116,10 +118,28 @@ def bench(problem, model, n_goals, n_path, seed):
 
 
 def bench_circle(model: str, K: int, field: str = "exact", nodes: int = 10) -> None:
+    """The circle search with the lean warm-step Hessian (`ik.LEAN_WARM_HESSIAN`) against the
+    exact one, run first in the same process from cleared caches (`_circle_run`)."""
+    from hybrid_casadi import ik as ikmod
+    from hybrid_casadi import statics
+
+    medians = {}
+    for lean in (False, True):
+        ikmod._CACHE.clear()
+        statics._CACHE.clear()
+        ikmod.LEAN_WARM_HESSIAN = lean
+        print(f"--- warm steps with the {'lean' if lean else 'exact'} Hessian")
+        medians[lean] = _circle_run(model, K, field, nodes)
+    if medians[False] and medians[True]:
+        print(f"  lean / exact, warm IK solve median: {medians[True] / medians[False]:.2f}")
+
+
+def _circle_run(model: str, K: int, field: str, nodes: int) -> float | None:
     """The circle search itself (`dexterity_search.solve_circle`, the unit of a dexterity run
     and of a workspace task) at (25, 0, 110) mm, front plane, every input free: each IK NLP
     solve timed by kind, warm (a continuation from a neighbour's solution, `solve_ik` with
-    ``from_rep``) or cold (from a start), and the circle's wall time and met count."""
+    ``from_rep``) or cold (from a start), and the circle's wall time and met count. Returns the
+    warm solves' median (s)."""
     from hybrid_casadi import dexterity_search as ds
     from hybrid_casadi import ik as ikmod
 
@@ -154,9 +174,11 @@ def bench_circle(model: str, K: int, field: str = "exact", nodes: int = 10) -> N
         if t:
             print(f"  {kind} IK solves: {len(t)} ({ok[kind]} converged), median {1e3 * statistics.median(t):.0f} ms, "
                   f"total {sum(t):.1f} s -> {len(t) / sum(t):.1f} per s")
-    if times["warm"]:
-        rate = len(times["warm"]) / sum(times["warm"])
-        print(f"  goal >= 20 warm IK solves/s: {'met' if rate >= 20 else 'NOT met'} ({rate:.1f})")
+    if not times["warm"]:
+        return None
+    rate = len(times["warm"]) / sum(times["warm"])
+    print(f"  goal >= 20 warm IK solves/s: {'met' if rate >= 20 else 'NOT met'} ({rate:.1f})")
+    return statistics.median(times["warm"])
 
 
 def main(argv=None):
