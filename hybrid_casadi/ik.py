@@ -562,10 +562,42 @@ term (`PROX_WEIGHT`) a 15 deg step takes 5-12 iterations (the paper robot, every
 exact field); 45 deg steps fail, 5 deg steps cost 3 times as much per degree (2026-12-15)."""
 
 
+def great_circle(a, b):
+    """The unit direction at fraction t in [0, 1] of the great circle from ``a`` to ``b``
+    (slerp); opposite directions turn through a perpendicular (the axis least along ``a``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> at = great_circle(np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))
+    >>> np.round(at(0.5) * np.sqrt(2), 12).tolist(), at(1.0).tolist()
+    ([1.0, 1.0, 0.0], [0.0, 1.0, 0.0])
+    """
+    a = np.asarray(a, float) / np.linalg.norm(a)
+    b = np.asarray(b, float) / np.linalg.norm(b)
+    angle = math.acos(float(np.clip(a @ b, -1.0, 1.0)))
+    if angle > math.pi - 1e-6:  # opposite: any great circle; one through a perpendicular w
+        e = np.eye(3)[int(np.argmin(np.abs(a)))]
+        w = np.cross(a, e) / np.linalg.norm(np.cross(a, e))
+
+        def at(t):
+            u = b if t >= 1.0 else math.cos(t * angle) * a + math.sin(t * angle) * w
+            return u / np.linalg.norm(u)
+    elif angle > 1e-12:
+        def at(t):
+            u = (math.sin((1 - t) * angle) * a + math.sin(t * angle) * b) / math.sin(angle)
+            return u / np.linalg.norm(u)
+    else:
+        def at(t):
+            return b.copy()
+    at.angle = angle
+    return at
+
+
 def direction_steps(a, b, max_step: float = PATH_STEP, min_steps: int = 1) -> list[np.ndarray]:
-    """Unit directions from ``a`` (excluded) to ``b`` (included) along a great circle, in equal
-    steps of at most ``max_step`` (rad) and at least ``min_steps`` of them; opposite directions
-    turn through a perpendicular.
+    """Unit directions from ``a`` (excluded) to ``b`` (included) along a great circle
+    (`great_circle`), in equal steps of at most ``max_step`` (rad) and at least ``min_steps``
+    of them.
 
     Examples
     --------
@@ -576,21 +608,9 @@ def direction_steps(a, b, max_step: float = PATH_STEP, min_steps: int = 1) -> li
     >>> len(direction_steps(np.array([1.0, 0, 0]), np.array([1.0, 0, 0]), min_steps=3))
     3
     """
-    a = np.asarray(a, float) / np.linalg.norm(a)
-    b = np.asarray(b, float) / np.linalg.norm(b)
-    angle = math.acos(float(np.clip(a @ b, -1.0, 1.0)))
-    steps = max(1, int(min_steps), math.ceil(angle / max_step))
-    if angle > math.pi - 1e-6:  # opposite: any great circle; one through a perpendicular w
-        e = np.eye(3)[int(np.argmin(np.abs(a)))]
-        w = np.cross(a, e) / np.linalg.norm(np.cross(a, e))
-        out = [math.cos(k / steps * angle) * a + math.sin(k / steps * angle) * w for k in range(1, steps + 1)]
-        out[-1] = b
-    elif angle > 1e-12:  # slerp
-        out = [(math.sin((1 - k / steps) * angle) * a + math.sin(k / steps * angle) * b) / math.sin(angle)
-               for k in range(1, steps + 1)]
-    else:
-        out = [b] * steps
-    return [u / np.linalg.norm(u) for u in out]
+    at = great_circle(a, b)
+    steps = max(1, int(min_steps), math.ceil(at.angle / max_step))
+    return [at(k / steps) for k in range(1, steps + 1)]
 
 
 GOAL_STEP = 1e-3
@@ -599,31 +619,51 @@ GOAL_STEP = 1e-3
 paper's robot (every input free, exact field) an 11-step walk over 10.6 mm took 1.7-2 s."""
 
 
+PATH_HALVINGS = 2
+"""A warm step of `_direction_path` that fails is retried from the last point reached with
+half the step, at most this many times (15 -> 7.5 -> 3.75 deg), before the cold-type
+continuation (`_continuation`) from that point."""
+
+
 def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir, from_goal=None):
     """Warm continuation from a neighbouring solution: the goal direction is turned from
     `from_dir` to `goal_dir` in steps of at most `PATH_STEP` (great-circle) and, with
     ``from_goal`` (that solution's goal, m), the goal moved on the straight line from it to the
     goal of ``p`` in steps of at most `GOAL_STEP`, together; each step a warm IPOPT solve at
     the real objective scales from the previous primal-dual point (at most `PATH_MAX_ITER`
-    iterations; a step that fails is redone by `_continuation` from the last point reached)."""
+    iterations). A step that fails is halved, at most `PATH_HALVINGS` times (step-size control
+    of a continuation: a family is followed in smaller steps where it bends), then redone by
+    `_continuation` (soft, then real objective scales) from the last point reached."""
     i = ikm.par.slice("ik_goal_direction").start
     ig = ikm.par.slice("ik_goal").start
     goal = np.array(p[ig:ig + 3], dtype=float)
     a = np.asarray(goal_dir, float) if from_dir is None else np.asarray(from_dir, float)
     walk = 0 if from_goal is None else math.ceil(float(np.linalg.norm(goal - np.asarray(from_goal))) / GOAL_STEP)
-    dirs = direction_steps(a, goal_dir, min_steps=max(1, walk))
-    for j, u in enumerate(dirs, start=1):
+    at = great_circle(a, goal_dir)
+    n = max(1, walk, math.ceil(at.angle / PATH_STEP))
+
+    def params(t):
         pk = np.array(p, dtype=float)
-        pk[i:i + 3] = u
+        pk[i:i + 3] = at(t)
         if from_goal is not None:
-            pk[ig:ig + 3] = np.asarray(from_goal, float) + (goal - np.asarray(from_goal, float)) * j / len(dirs)
+            pk[ig:ig + 3] = np.asarray(from_goal, float) + (goal - np.asarray(from_goal, float)) * t
+        return pk
+
+    t, step, halvings = 0.0, 1.0 / n, 0
+    while t < 1.0 - 1e-12:
+        t_next = min(1.0, t + step)
+        pk = params(t_next)
         new = ikm.nlp.solve(rep.x, ikm.anchored(pk, rep.x), lbx, ubx, lam_g0=rep.lam_g,
                             lam_x0=rep.lam_x)  # capped
-        if not new.success:  # the soft-then-stiff continuation from the last point reached
-            new = _continuation(ikm, pk, lbx, ubx, rep.x)
+        if not new.success:
+            if halvings < PATH_HALVINGS:
+                halvings += 1
+                step /= 2.0
+                continue
+            new = _continuation(ikm, pk, lbx, ubx, rep.x)  # soft-then-stiff from the last point
             if not new.success:
                 return new
-        rep = new
+        rep, t = new, t_next
     return rep
 
 

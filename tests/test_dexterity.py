@@ -127,6 +127,64 @@ def test_direction_steps_great_circle(b):
     assert len(steps) == max(1, math.ceil(total / math.radians(15.0) - 1e-12))
 
 
+class _StubPath:
+    """A stand-in IK model for `ik._direction_path`: parameters [goal (3), goal direction
+    (3)], the solution x is the goal direction reached; a warm step converges only when it
+    turns the direction by at most ``reach`` (rad) from its start."""
+
+    def __init__(self, reach):
+        from types import SimpleNamespace
+
+        self.reach, self.steps = reach, []
+        self.par = SimpleNamespace(slice=lambda name: {"ik_goal": slice(0, 3), "ik_goal_direction": slice(3, 6)}[name])
+        self.nlp = SimpleNamespace(solve=self._solve)
+
+    def anchored(self, p, x):
+        return p
+
+    def _solve(self, x0, p, lbx, ubx, lam_g0=None, lam_x0=None, capped=True):
+        from types import SimpleNamespace
+
+        turn = math.acos(float(np.clip(np.asarray(x0) @ p[3:6], -1, 1)))
+        ok = turn <= self.reach + 1e-12
+        self.steps.append((turn, ok))
+        return SimpleNamespace(x=np.array(p[3:6]) if ok else np.asarray(x0), lam_g=None, lam_x=None, success=ok)
+
+
+@pytest.mark.parametrize("reach_deg, cold", [(20.0, False), (8.0, False), (4.0, False), (3.0, True)])
+def test_a_failed_warm_step_is_halved_before_the_cold_fallback(monkeypatch, reach_deg, cold):
+    """`ik._direction_path`: a 15-degree step the IK cannot make is retried from the last
+    point reached with half the step (at most `ik.PATH_HALVINGS` times: 7.5, 3.75 deg), and
+    the path ends on the goal direction; only when the smallest step fails does the
+    cold-type continuation from that point run."""
+    a, b = ds.direction_of("front", 0.0), ds.direction_of("front", math.radians(15.0))
+    stub = _StubPath(math.radians(reach_deg))
+    fallbacks = []
+
+    def fallback(ikm, pk, lbx, ubx, x0, warm=None):
+        from types import SimpleNamespace
+
+        fallbacks.append(np.array(pk[3:6]))
+        return SimpleNamespace(x=np.array(pk[3:6]), success=True, lam_g=None, lam_x=None)
+
+    monkeypatch.setattr(ikmod, "_continuation", fallback)
+    p = np.concatenate([[0.025, 0.0, 0.11], b])
+    rep = ikmod._direction_path(stub, p, None, None, _StubPath(0).nlp.solve(a, np.concatenate([[0, 0, 0], a]), 0, 0),
+                                a, b)
+    np.testing.assert_allclose(rep.x, b, atol=1e-12)
+    taken = [turn for turn, ok in stub.steps if ok]
+    assert bool(fallbacks) == cold
+    if not cold:
+        assert math.fsum(taken) == pytest.approx(math.radians(15.0), abs=1e-9)  # along the great circle
+        assert max(taken) <= math.radians(reach_deg) + 1e-12
+        expected = math.ceil(math.log2(15.0 / reach_deg)) if reach_deg < 15 else 0  # halvings
+        assert sum(not ok for _, ok in stub.steps) == expected
+    else:  # 15, 7.5 and 3.75 deg failed; the fallback takes each 3.75-degree step from there
+        assert [round(math.degrees(turn), 9) for turn, _ in stub.steps[:3]] == [15.0, 7.5, 3.75]
+        assert len(fallbacks) == 4
+        np.testing.assert_allclose(fallbacks[-1], b, atol=1e-12)
+
+
 @pytest.mark.slow
 def test_warm_continuation_everything_free_meets_neighbours():
     """problems/dexterity.toml (every input free, exact field): from one solved front-view
