@@ -623,6 +623,14 @@ PATH_HALVINGS = 2
 """A warm step of `_direction_path` that fails is retried from the last point reached with
 half the step, at most this many times (15 -> 7.5 -> 3.75 deg), before the cold-type
 continuation (`_continuation`) from that point."""
+PATH_COLD_FALLBACK = True
+"""Whether a warm step that fails at the smallest step is redone by `_continuation`.
+Measured (2026-12-20, sequential, every input free, exact field, 10 intervals; one run each,
+two at a time on the 2 cores), directions met / seconds on three circles of the map, front
+r = 65.5 mm, side 33.5 mm, side 22.9 mm: no halving, fallback (the code before) 9/219, 11/181,
+0/81; halvings and fallback 19/150, 11/208, 0/274; halvings, no fallback 19/82, 4/84, 0/166;
+neither 19/95, 0/27, 0/205. A circle's outcome is chaotic in such changes (which of its cold
+starts land on a stable family, 2-16 s each, 90 % of a circle's time); the fallback stays."""
 
 
 def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir, from_goal=None):
@@ -660,6 +668,8 @@ def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir, from_goa
                 halvings += 1
                 step /= 2.0
                 continue
+            if not PATH_COLD_FALLBACK:
+                return new
             new = _continuation(ikm, pk, lbx, ubx, rep.x)  # soft-then-stiff from the last point
             if not new.success:
                 return new
