@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import casadi as ca
@@ -78,10 +79,12 @@ the exact Hessian's 1.01 million instructions with the exact field (45 thousand 
 multipliers are the objective's sensitivity to the equilibrium, which vanishes where the goal
 is met (only the 1e-4 tension and 1e-6 proximal terms remain), so near a met goal the
 approximation is the exact Hessian and IPOPT's local convergence stays fast; the KKT
-conditions, hence the points accepted, are unchanged. A step that fails falls back to the
-exact-Hessian continuation as before. Paper robot, exact field, a 24-direction circle's 27
-warm steps: 8.6 against 15.2 ms an iteration, 232 against 221 iterations, the same solutions
-to 4e-7 (scaled variables) (2026-12-20)."""
+conditions, hence the points accepted, are unchanged. A step that fails is halved
+(`PATH_HALVINGS`), then redone by the exact-Hessian continuation. Paper robot, exact field, a
+24-direction circle's 27 warm steps: 8.6 against 15.2 ms an iteration, 232 against 221
+iterations, the same solutions to 4e-7 (scaled variables); `scripts/bench_ik.py --circle 24`:
+warm solves' median 46 against 79 ms (2026-12-20). Not for cold solves (no met goal, the
+multipliers are not small: 2.7 times the iterations, docs/performance.md)."""
 
 
 def parse_free(free=None, place_magnet: bool = False) -> frozenset[str]:
@@ -562,16 +565,18 @@ term (`PROX_WEIGHT`) a 15 deg step takes 5-12 iterations (the paper robot, every
 exact field); 45 deg steps fail, 5 deg steps cost 3 times as much per degree (2026-12-15)."""
 
 
-def great_circle(a, b):
-    """The unit direction at fraction t in [0, 1] of the great circle from ``a`` to ``b``
-    (slerp); opposite directions turn through a perpendicular (the axis least along ``a``).
+def great_circle(a, b) -> tuple[Callable[[float], np.ndarray], float]:
+    """The great circle from ``a`` to ``b``: (t -> the unit direction at fraction t in [0, 1]
+    (slerp), the angle between them, rad); opposite directions turn through a perpendicular
+    (the axis least along ``a``).
 
     Examples
     --------
+    >>> import math
     >>> import numpy as np
-    >>> at = great_circle(np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))
-    >>> np.round(at(0.5) * np.sqrt(2), 12).tolist(), at(1.0).tolist()
-    ([1.0, 1.0, 0.0], [0.0, 1.0, 0.0])
+    >>> at, angle = great_circle(np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))
+    >>> np.round(at(0.5) * np.sqrt(2), 12).tolist(), at(1.0).tolist(), round(math.degrees(angle), 9)
+    ([1.0, 1.0, 0.0], [0.0, 1.0, 0.0], 90.0)
     """
     a = np.asarray(a, float) / np.linalg.norm(a)
     b = np.asarray(b, float) / np.linalg.norm(b)
@@ -590,8 +595,7 @@ def great_circle(a, b):
     else:
         def at(t):
             return b.copy()
-    at.angle = angle
-    return at
+    return at, angle
 
 
 def direction_steps(a, b, max_step: float = PATH_STEP, min_steps: int = 1) -> list[np.ndarray]:
@@ -608,8 +612,8 @@ def direction_steps(a, b, max_step: float = PATH_STEP, min_steps: int = 1) -> li
     >>> len(direction_steps(np.array([1.0, 0, 0]), np.array([1.0, 0, 0]), min_steps=3))
     3
     """
-    at = great_circle(a, b)
-    steps = max(1, int(min_steps), math.ceil(at.angle / max_step))
+    at, angle = great_circle(a, b)
+    steps = max(1, int(min_steps), math.ceil(angle / max_step))
     return [at(k / steps) for k in range(1, steps + 1)]
 
 
@@ -647,8 +651,8 @@ def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir, from_goa
     goal = np.array(p[ig:ig + 3], dtype=float)
     a = np.asarray(goal_dir, float) if from_dir is None else np.asarray(from_dir, float)
     walk = 0 if from_goal is None else math.ceil(float(np.linalg.norm(goal - np.asarray(from_goal))) / GOAL_STEP)
-    at = great_circle(a, goal_dir)
-    n = max(1, walk, math.ceil(at.angle / PATH_STEP))
+    at, angle = great_circle(a, goal_dir)
+    n = max(1, walk, math.ceil(angle / PATH_STEP))
 
     def params(t):
         pk = np.array(p, dtype=float)
