@@ -33,6 +33,7 @@ import math
 import os
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -295,50 +296,70 @@ def fill_candidates(results: dict, by_place: dict, depths, r_values, planes, cha
     return out
 
 
-def _fill_rounds(engine, problem, model, free, specs, by_place, depths, r_values, planes, results,
-                 store, force, reused, bar, stored_only: bool = False) -> tuple[dict, int, dict]:
+@dataclass(frozen=True)
+class _MapRun:
+    """What the fill pass needs of a map run (`compute`'s state, passed to `_fill_rounds`)."""
+
+    engine: object
+    problem: Problem
+    model: str
+    free: tuple
+    specs: list  # (task key, fingerprint, args, depth, r, plane) per circle
+    by_place: dict  # (depth index, r index, plane) -> the circle's spec
+    depths: list
+    r_values: list
+    planes: tuple
+    store: object  # TaskStore or None
+    force: bool
+    stored_only: bool
+
+
+def _fill_rounds(run: _MapRun, results: dict, reused: list, bar) -> tuple[dict, int, dict]:
     """The fill pass (`compute`'s ``fill``): up to `FILL_ROUNDS` rounds of `fill_task`s, all
     tasks of a round at once; round n's task of circle KEY is ``KEY_fill`` (n = 1) or
     ``KEY_filln``, its fingerprint that of the circle's and its neighbours' current results
-    (``stored_only``: only the fill tasks already in the store, nothing computed).
+    (``run.stored_only``: only the fill tasks already in the store, nothing computed). Keys of
+    the fill tasks taken from the store are appended to ``reused``.
     Returns (circle key -> its last fill result, with the rounds' reports merged; fill tasks
-    computed; task key -> its ``fingerprint`` and ``status``)."""
+    computed; fill task key -> its ``fingerprint`` and ``status``, the manifest's entries)."""
     from .runs import fingerprint
 
+    store = run.store
     current = dict(results)
-    cur_fp = {s[0]: s[1] for s in specs}
-    args_of = {s[0]: s[2] for s in specs}
+    cur_fp = {s[0]: s[1] for s in run.specs}
+    args_of = {s[0]: s[2] for s in run.specs}
     fills: dict = {}
-    task_fps: dict = {}
+    fill_fp: dict = {}  # fill task key -> its fingerprint
+    finished: dict = {}  # fill task key -> {"fingerprint", "status"}
     computed = 0
     changed = None
     for rnd in range(1, FILL_ROUNDS + 1):
         todo, got = [], {}
-        for ckey, nbs in fill_candidates(current, by_place, depths, r_values, planes, changed):
+        for ckey, nbs in fill_candidates(current, run.by_place, run.depths, run.r_values, run.planes, changed):
             fkey = f"{ckey}_fill" if rnd == 1 else f"{ckey}_fill{rnd}"
             fp = fingerprint({"fill": FILL_VERSION, "circle": cur_fp[ckey], "neighbours": [cur_fp[k] for k in nbs]})
-            task_fps[fkey] = fp
-            res = None if store is None or force else store.load(fkey, fp, finished=("done",))
+            fill_fp[fkey] = fp
+            res = None if store is None or run.force else store.load(fkey, fp, finished=("done",))
             if res is not None:
                 got[ckey] = (fkey, res)
                 reused.append(fkey)
             else:
                 todo.append((fkey, ckey, nbs))
-        tasks = [(fkey, (problem, args_of[ckey][1], args_of[ckey][2], current[ckey],
-                         [(args_of[k][1], current[k]) for k in nbs], model, free)) for fkey, ckey, nbs in todo
-                 if not stored_only]
+        tasks = [(fkey, (run.problem, args_of[ckey][1], args_of[ckey][2], current[ckey],
+                         [(args_of[k][1], current[k]) for k in nbs], run.model, run.free))
+                 for fkey, ckey, nbs in todo if not run.stored_only]
         circle_of = {fkey: ckey for fkey, ckey, _ in todo}
         bar.total = (bar.total or 0) + len(tasks)
-        for fkey, res in engine.run(fill_task, tasks):
+        for fkey, res in run.engine.run(fill_task, tasks):
             got[circle_of[fkey]] = (fkey, res)
             if store is not None:
-                store.save(fkey, task_fps[fkey], res)
+                store.save(fkey, fill_fp[fkey], res)
             bar.set_postfix_str(fkey)
             bar.update(1)
         computed += len(tasks)
         changed = set()
         for ckey, (fkey, res) in got.items():
-            task_fps[fkey] = {"fingerprint": task_fps[fkey], "status": res.get("status")}
+            finished[fkey] = {"fingerprint": fill_fp[fkey], "status": res.get("status")}
             if res.get("status") != "done":
                 continue  # a failed fill task leaves the circle as it was
             before = fills.get(ckey, {}).get("fill") or {"filled": [], "spread": [], "tried": 0, "seconds": 0.0,
@@ -351,11 +372,11 @@ def _fill_rounds(engine, problem, model, free, specs, by_place, depths, r_values
             fills[ckey] = dict(res, fill=merged)
             if rep["filled"] or rep["spread"]:
                 current[ckey] = res
-                cur_fp[ckey] = task_fps[fkey]["fingerprint"]
+                cur_fp[ckey] = fill_fp[fkey]
                 changed.add(ckey)
         if not changed:
             break
-    return fills, computed, task_fps
+    return fills, computed, finished
 
 
 def geometric_circle(problem: Problem, target, plane: str, directions: int,
@@ -659,9 +680,9 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
             bar.set_postfix_str(key)
             bar.update(1)
         if fill and model in MECH_MODELS:
-            fills, computed_fills, fill_fps = _fill_rounds(engine, problem, model, free, specs, by_place, depths,
-                                                           r_values, planes, results, store, force, reused, bar,
-                                                           stored_only)
+            run = _MapRun(engine, problem, model, tuple(free), specs, by_place, list(depths), list(r_values),
+                          tuple(planes), store, force, stored_only)
+            fills, computed_fills, fill_fps = _fill_rounds(run, results, reused, bar)
     finally:
         bar.close()
     wall = time.perf_counter() - t0
