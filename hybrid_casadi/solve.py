@@ -91,6 +91,19 @@ def ipopt_print_level(level: int) -> Iterator[None]:
         _PRINT_LEVEL.pop()
 
 
+def hessian_without_rows(x, p, f, g, rows, name: str = "nlp_hess_l") -> ca.Function:
+    """IPOPT's ``hess_lag`` without the second derivatives of the rows ``rows`` of ``g``:
+    (x, p, sigma, lambda) -> triu(sigma grad^2 f + sum over the other rows i of lambda_i
+    grad^2 g_i). The KKT conditions do not involve the Hessian, so the points IPOPT accepts
+    are those of the exact one; only its steps change."""
+    sigma = type(x).sym("lam_f")
+    lam = type(x).sym("lam_g", g.numel())
+    keep = [int(i) for i in np.setdiff1d(np.arange(g.numel()), np.asarray(rows, dtype=int))]
+    lag = sigma * f + ca.dot(lam[keep], g[keep])
+    hess = ca.triu(ca.hessian(lag, x)[0])
+    return ca.Function(name, [x, p, sigma, lam], [hess], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+
+
 class CompiledNLP:
     """An IPOPT solver built once for a structure; `solve` warm-starts from the last solution.
 
@@ -148,19 +161,11 @@ class CompiledNLP:
         return options
 
     def lean_hessian(self) -> ca.Function:
-        """The Lagrangian Hessian without the second derivatives of the rows `lean_rows`:
-        (x, p, sigma, lambda) -> triu(sigma grad^2 f + sum_{i not lean} lambda_i grad^2 g_i),
-        in IPOPT's ``hess_lag`` form (a Gauss-Newton-type approximation in those rows: at a
+        """The Lagrangian Hessian without the second derivatives of the rows `lean_rows`
+        (`hessian_without_rows`; a Gauss-Newton-type approximation in those rows: at a
         solution where their multipliers vanish it is the exact Hessian)."""
         d = self._nlp
-        x, g = d["x"], d["g"]
-        sigma = type(x).sym("sigma")
-        lam = type(x).sym("lambda", self.ng)
-        keep = np.setdiff1d(np.arange(self.ng), self.lean_rows).tolist()
-        lag = sigma * d["f"] + ca.dot(lam[keep], g[keep])
-        hess = ca.triu(ca.hessian(lag, x)[0])
-        return ca.Function("nlp_hess_l_lean", [x, d["p"], sigma, lam], [hess],
-                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        return hessian_without_rows(d["x"], d["p"], d["f"], d["g"], self.lean_rows, "nlp_hess_l_lean")
 
     def _get(self, kind: str, level: int | None = None):
         """The solver of a kind at an IPOPT print level (None: the options' own), built once."""

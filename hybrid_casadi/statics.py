@@ -16,7 +16,7 @@ from .outputs import complete_forward, internal_loads
 from .packing import Pack
 from .params import Problem
 from .rotations import quat_to_rot_np
-from .solve import CompiledNLP, SolveReport, ipopt_options, ipopt_print_level
+from .solve import CompiledNLP, SolveReport, hessian_without_rows, ipopt_options, ipopt_print_level
 from .stability import (
     StageLayout,
     StructuredTest,
@@ -242,15 +242,7 @@ def _sequential_hessian(x, p, f, g, kkt_rows: slice) -> ca.Function:
     (tube-tube blocks only) change neither the reduced Hessian, nor the primal Newton step,
     nor the inertia IPOPT tests; they only cost symbolic work and fill.
     """
-    lam_f = ca.SX.sym("lam_f")
-    lam_g = ca.SX.sym("lam_g", g.numel())
-    keep = np.ones(g.numel(), dtype=bool)
-    keep[kkt_rows] = False
-    rows = [int(i) for i in np.flatnonzero(keep)]
-    lag = lam_f * f + ca.dot(lam_g[rows], g[rows])
-    hess = ca.triu(ca.hessian(lag, x)[0])
-    return ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess],
-                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    return hessian_without_rows(x, p, f, g, np.arange(g.numel())[kkt_rows])
 
 
 class _StabilityFunctions:
