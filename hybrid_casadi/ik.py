@@ -541,19 +541,35 @@ CONTINUATION = ((5e-3, math.radians(10.0)), (POSITION_TOL, DIRECTION_TOL))
 """Objective scales (m, rad) of the cold IK solve: a soft goal first, then the real one."""
 
 
+SOFT_STAGE_MAX_ITER = 150
+"""Iteration limit of the cold IK's first (soft) stage (`_continuation`); a soft stage that
+ends without converging ends the cold solve (its report is returned, the stiff stage is not
+run). Measured on 100 cold-type IK solves of three circles of the mechanics workspace (every
+input free, exact field, 2026-12-21): the soft stage converged in 67, 7 of them after more
+than 150 iterations, none of which led to a met direction; it ran to the former limit (300)
+in 31, none of which led to a met direction either (the one met direction among their
+attempts came through the fixed-magnet structure that `_attempt` tries next), and the stiff
+stage after them took 2-16 s each. See docs/performance.md, "Cold IK: a short soft stage"."""
+
+
 def _continuation(ikm: IKModel, p, lbx, ubx, x0, warm=None):
     """Cold IK: first with soft objective scales (the closed-form start can be centimetres
     off, and a stiff penalty then drives IPOPT into poor steps), then warm at the real ones.
-    ``warm``: a neighbouring solution's report, whose multipliers start the first stage."""
+    ``warm``: a neighbouring solution's report, whose multipliers start the first stage. The
+    soft stage stops after `SOFT_STAGE_MAX_ITER` iterations; when it fails, so does the cold
+    solve (its report is returned)."""
     i = ikm.par.slice("ik_weights").start
     rep = warm
-    for pos_scale, dir_scale in CONTINUATION:
+    for stage, (pos_scale, dir_scale) in enumerate(CONTINUATION):
         pk = np.array(p, dtype=float)
         pk[i + 4], pk[i + 5] = pos_scale, dir_scale
+        cap = SOFT_STAGE_MAX_ITER if stage == 0 else None
         if rep is None:
-            rep = ikm.nlp.solve(x0, pk, lbx, ubx)
+            rep = ikm.nlp.solve(x0, pk, lbx, ubx, max_iter=cap)
         else:
-            rep = ikm.nlp.solve(rep.x, pk, lbx, ubx, lam_g0=rep.lam_g, lam_x0=rep.lam_x, capped=False)
+            rep = ikm.nlp.solve(rep.x, pk, lbx, ubx, lam_g0=rep.lam_g, lam_x0=rep.lam_x, capped=False, max_iter=cap)
+        if stage == 0 and not rep.success:
+            break
     return rep
 
 

@@ -137,19 +137,23 @@ class CompiledNLP:
         self.lean_rows = None if lean_rows is None else np.asarray(lean_rows, dtype=int)
         self.build_seconds = time.perf_counter() - t0
 
-    def _kind_options(self, kind: str) -> dict:
+    def _kind_options(self, kind: str, max_iter: int | None = None) -> dict:
         """IPOPT options of the cold solver, the warm one (stops after `WARM_MAX_ITER`) or the
-        uncapped warm one; the warm ones share the cold solver's derivative functions."""
+        uncapped warm one; the warm ones, and a solver with its own iteration limit
+        ``max_iter``, share the cold solver's derivative functions."""
         options = dict(self._options)
         factory = options.pop("hess_lag_factory", None)  # a Hessian function built only when needed
-        if kind == "cold":
+        if kind == "cold" and max_iter is None:
             if factory is not None:
                 options["hess_lag"] = factory()
             return options
         cold = self.solver
         options.update({"grad_f": cold.get_function("nlp_grad_f"), "jac_g": cold.get_function("nlp_jac_g"),
-                        "hess_lag": cold.get_function("nlp_hess_l"),
-                        "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+                        "hess_lag": cold.get_function("nlp_hess_l")})
+        if kind == "cold":
+            options["ipopt.max_iter"] = int(max_iter)
+            return options
+        options.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                         "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-7,
                         "ipopt.warm_start_slack_bound_push": 1e-9})
         # forward statics: a warm start that needs more than WARM_MAX_ITER iterations has failed
@@ -158,6 +162,8 @@ class CompiledNLP:
             options["ipopt.max_iter"] = min(int(self._options.get("ipopt.max_iter", 500)), self._warm_max_iter)
         if kind == "warm" and self.lean_rows is not None:
             options["hess_lag"] = self.lean_hessian()
+        if max_iter is not None:
+            options["ipopt.max_iter"] = int(max_iter)
         return options
 
     def lean_hessian(self) -> ca.Function:
@@ -167,17 +173,18 @@ class CompiledNLP:
         d = self._nlp
         return hessian_without_rows(d["x"], d["p"], d["f"], d["g"], self.lean_rows, "nlp_hess_l_lean")
 
-    def _get(self, kind: str, level: int | None = None):
-        """The solver of a kind at an IPOPT print level (None: the options' own), built once."""
+    def _get(self, kind: str, level: int | None = None, max_iter: int | None = None):
+        """The solver of a kind at an IPOPT print level (None: the options' own) and iteration
+        limit (None: the kind's own), built once."""
         if kind == "warm_full" and self._warm_max_iter is None:
             kind = "warm"  # the warm solver already keeps the full limit
-        key = (kind, level)
+        key = (kind, level) if max_iter is None else (kind, level, int(max_iter))
         if key not in self._built:
             t0 = time.perf_counter()
-            options = self._kind_options(kind)
+            options = self._kind_options(kind, max_iter)
             if level is not None:
                 options["ipopt.print_level"] = level
-            name = "solver" if kind == "cold" else f"solver_{kind}"
+            name = ("solver" if kind == "cold" else f"solver_{kind}") + ("" if max_iter is None else f"_{max_iter}")
             self._built[key] = ca.nlpsol(name if level is None else f"{name}_{level}", "ipopt", self._nlp, options)
             self.build_seconds += time.perf_counter() - t0
         return self._built[key]
@@ -193,11 +200,13 @@ class CompiledNLP:
         return self._get("warm")
 
     def solve(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None, capped: bool = True,
-              fast: bool = True) -> SolveReport:
+              fast: bool = True, max_iter: int | None = None) -> SolveReport:
         """Solve from ``x0``; with multipliers ``lam_g0`` (and ``lam_x0``) a warm start, which
         stops after `WARM_MAX_ITER` iterations unless ``capped=False`` (a start that is part of
         a cold solve sequence, e.g. after a pre-solve, keeps the full limit), and tries the
-        Newton fast path first when the NLP has one (``fast=False``: IPOPT only)."""
+        Newton fast path first when the NLP has one (``fast=False``: IPOPT only). ``max_iter``
+        sets this solve's iteration limit instead (a solver of its own, built once, sharing
+        the derivative functions)."""
         args = {"x0": x0, "p": p, "lbg": self.lbg, "ubg": self.ubg}
         if lbx is not None:
             args["lbx"], args["ubx"] = lbx, ubx
@@ -212,7 +221,7 @@ class CompiledNLP:
                 return rep
         level = _PRINT_LEVEL[-1]
         own = int(self._options.get("ipopt.print_level", 0))
-        solver = self._get(kind, None if level == own else level)
+        solver = self._get(kind, None if level == own else level, max_iter)
         t0 = time.perf_counter()
         if level > 0:
             with contextlib.redirect_stdout(sys.stderr):

@@ -185,6 +185,43 @@ def test_a_failed_warm_step_is_halved_before_the_cold_fallback(monkeypatch, reac
         np.testing.assert_allclose(fallbacks[-1], b, atol=1e-12)
 
 
+class _StubStages:
+    """A stand-in IK model for `ik._continuation` that records each stage's objective scales
+    and iteration limit; the soft stage converges when ``soft_ok``."""
+
+    def __init__(self, soft_ok):
+        from types import SimpleNamespace
+
+        self.soft_ok, self.calls = soft_ok, []
+        self.par = SimpleNamespace(slice=lambda name: slice(0, 6))
+        self.nlp = SimpleNamespace(solve=self._solve)
+
+    def _solve(self, x0, p, lbx, ubx, lam_g0=None, lam_x0=None, capped=True, max_iter=None):
+        from types import SimpleNamespace
+
+        self.calls.append((float(p[4]), float(p[5]), max_iter, lam_g0 is not None))
+        ok = self.soft_ok or len(self.calls) > 1
+        return SimpleNamespace(x=np.asarray(x0) + 1.0, lam_g=np.zeros(1), lam_x=np.zeros(1), success=ok,
+                               status="Solve_Succeeded" if ok else "Maximum_Iterations_Exceeded")
+
+
+@pytest.mark.parametrize("soft_ok", [True, False])
+def test_a_cold_ik_whose_soft_stage_fails_stops_there(soft_ok):
+    """`ik._continuation`: the soft stage (objective scales 5 mm, 10 deg) runs with the limit
+    `ik.SOFT_STAGE_MAX_ITER`, the stiff one (0.1 mm, 0.5 deg) warm from it with the solver's
+    own limit; when the soft stage fails, its report is the cold solve's and the stiff stage
+    is not run."""
+    stub = _StubStages(soft_ok)
+    rep = ikmod._continuation(stub, np.zeros(6), None, None, np.zeros(2))
+    (pos, ang) = ikmod.CONTINUATION[0]
+    assert stub.calls[0] == (pos, ang, ikmod.SOFT_STAGE_MAX_ITER, False)
+    if soft_ok:
+        assert stub.calls[1] == (ikmod.POSITION_TOL, ikmod.DIRECTION_TOL, None, True)
+        assert rep.success and np.allclose(rep.x, 2.0)
+    else:
+        assert len(stub.calls) == 1 and not rep.success and np.allclose(rep.x, 1.0)
+
+
 @pytest.mark.slow
 def test_warm_continuation_everything_free_meets_neighbours():
     """problems/dexterity.toml (every input free, exact field): from one solved front-view

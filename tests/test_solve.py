@@ -81,3 +81,25 @@ def test_capped_warm_solve_with_a_lean_hessian_meets_the_exact_kkt_point():
     assert lean.solver.get_function("nlp_hess_l").name() == "nlp_hess_l"  # cold solves: exact
     np.testing.assert_allclose(rep.x, ref.x, atol=1e-9)
     np.testing.assert_allclose(rep.lam_g, ref.lam_g, atol=1e-7)
+
+
+def test_a_solve_with_its_own_iteration_limit_stops_there_and_shares_the_derivatives():
+    """``max_iter``: the cold solve of the hand-made NLP from (2, 1, 1) needs more than 2
+    IPOPT iterations; capped at 2 it stops there (IPOPT's status says so), the uncapped one
+    still converges to the same KKT point as before, and the capped solver reuses the cold
+    solver's Hessian function (no second build)."""
+    nlp = _lean_nlp(None)
+    start = np.array([2.0, 1.0, 1.0])
+    ref = nlp.solve(start, [])
+    assert ref.success and ref.iterations > 2
+    short = nlp.solve(start, [], max_iter=2)
+    assert not short.success and short.status == "Maximum_Iterations_Exceeded" and short.iterations == 2
+    again = nlp.solve(start, [])
+    np.testing.assert_allclose(again.x, ref.x, atol=1e-12)
+    assert again.iterations == ref.iterations
+    capped = nlp._get("cold", None, 2)
+    assert capped.get_function("nlp_hess_l") is not None
+    assert capped.get_function("nlp_hess_l").name() == nlp.solver.get_function("nlp_hess_l").name()
+    # a warm solve with its own limit: the multipliers start it, the limit is the one given
+    w = nlp.solve(start, [], lam_g0=ref.lam_g, capped=False, max_iter=1)
+    assert w.iterations <= 1 and not w.success
