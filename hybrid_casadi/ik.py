@@ -544,8 +544,8 @@ CONTINUATION = ((5e-3, math.radians(10.0)), (POSITION_TOL, DIRECTION_TOL))
 SOFT_STAGE_MAX_ITER = 150
 """Iteration limit of the cold IK's first (soft) stage (`_continuation`); a soft stage that
 ends without converging ends the cold solve (its report is returned, the stiff stage is not
-run). Measured on 100 cold-type IK solves of three circles of the mechanics workspace (every
-input free, exact field, 2026-12-21): the soft stage converged in 67, 7 of them after more
+run). Measured on 100 cold-type IK solves of three circles of the mechanics workspace (depth
+95 mm, every input free, exact field, 2026-12-21): the soft stage converged in 67, 7 of them after more
 than 150 iterations, none of which led to a met direction; it ran to the former limit (300)
 in 31, none of which led to a met direction either (the one met direction among their
 attempts came through the fixed-magnet structure that `_attempt` tries next), and the stiff
