@@ -54,8 +54,10 @@ DEFAULT_COLD_DIRECTIONS = 3
 included; `hybrid_casadi.dexterity_search.solve_circle`'s ``cold_directions``). The rest of a
 circle is reached by continuation and mirror images: on the paper's robot an unmet direction
 costs 20-70 s of cold starts and a continuation step 0.1-1 s (docs/workspace.md)."""
-TASK_VERSION = 5  # 2: coupled seeds, --cold-directions; 3: continuation in r; 4: halved warm steps, lean Hessian; 5: short soft stage
-"""Part of every task's fingerprint: bump it when a task's result would change."""
+TASK_VERSION = 5
+"""Part of every task's fingerprint: bump it when a task's result would change (2: coupled
+seeds, --cold-directions; 3: continuation in r; 4: halved warm steps, lean Hessian; 5: the
+cold IK's short soft stage)."""
 
 UNITS = {"r": "m", "depth": "m", "angle": "rad", "met": "rad", "largest_arc": "rad",
          "geometric_met": "rad", "geometric_fold_met": "rad",
