@@ -476,7 +476,7 @@ def magnet_starts(problem: Problem, goal, goal_dir, tube_tip) -> list[dict]:
 def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
              place_magnet: bool = False, warm: bool = False, start: int = 0, initial: dict | None = None,
              *, free=None, hint: dict | None = None, from_rep=None, from_dir=None, from_goal=None,
-             hold_magnet: bool = False):
+             hold_magnet: bool = False, release=None):
     """Solve the IK NLP; returns (ik model, report, inputs dict, parameters, nodes, solution).
 
     `warm` starts from the last solution of the same structure; otherwise, or when that
@@ -487,7 +487,10 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
     is a warm start, walked from its goal direction `from_dir` to `goal_dir` and, with
     ``from_goal`` (m), from its goal to ``goal`` (`_direction_path`). ``free`` is the
     set of free inputs (`parse_free`; ``place_magnet`` adds magnet-position); ``hold_magnet``
-    keeps a placed magnet at ``problem.magnet.position`` (its bounds closed)."""
+    keeps a placed magnet at ``problem.magnet.position`` (its bounds closed). ``release`` (the
+    report of a held-magnet solve of the same structure and goal) starts the solve warm from
+    that point, with its multipliers and the proximal term anchored there (`RELEASE_WARM`);
+    when that fails, the cold continuation starts from its point."""
     if not problem.has_chain or problem.magnet is None:
         raise ProblemError(f"{problem.source}: chain: inverse kinematics on the mechanics model "
                            "needs a ball chain and a magnet")
@@ -515,6 +518,11 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
         rep = ikm.nlp.solve(ikm.last.x, ikm.anchored(p, ikm.last.x), lbx, ubx, lam_g0=ikm.last.lam_g,
                             lam_x0=ikm.last.lam_x,
                             capped=False)
+    elif release is not None:
+        rep = ikm.nlp.solve(release.x, ikm.anchored(p, release.x), lbx, ubx, lam_g0=release.lam_g,
+                            lam_x0=release.lam_x, capped=False)
+        if not rep.success:
+            initial = ikm.var.unpack(release.x)
     if from_rep is None and (rep is None or not rep.success):  # cold, or a failed warm start
         if initial is not None:
             values = dict(initial)
@@ -908,10 +916,19 @@ def family(fwd: dict, problem: Problem) -> str | None:
     return "chain_up" if s > 0 else "chain_down"
 
 
+RELEASE_WARM = True
+"""A placed-magnet attempt (`_attempt`) releases the magnet warm from its held solve (the same
+structure: the held point meets the goal as well as it can with the magnet there), with the
+stiff objective and the proximal term; the cold continuation only when that fails. Before,
+the release was a cold continuation from the held point, whose soft stage moves away from it:
+re-solving a met map entry from its own inputs failed that way (front circle at 12.2 mm,
+90 deg: the held solve 26 iterations, then the released soft stage ran into its limit)."""
+
+
 def _attempt(problem, goal, v, model, free, warm, start, hint=None, from_rep=None, from_dir=None,
              from_goal=None) -> dict:
     place_magnet = "magnet-position" in free
-    initial = None
+    initial = release = None
     if place_magnet and not warm and from_rep is None:
         # the magnet stays put first (a well-posed start), then it is released: held by its
         # bounds in the same NLP (no second structure to build: 3 s with the exact field), or,
@@ -922,10 +939,12 @@ def _attempt(problem, goal, v, model, free, warm, start, hint=None, from_rep=Non
         if not rep_h.success:
             *_, fixed_sol = solve_ik(held, goal, v, model, False, False, start,
                                      free=free - {"magnet-position"}, hint=hint)
+        elif RELEASE_WARM:
+            release = rep_h
         initial = fixed_sol
     ikm, rep, inputs, p, nodes_s, sol = solve_ik(problem, goal, v, model, False, warm, start, initial,
                                                  free=free, hint=hint, from_rep=from_rep, from_dir=from_dir,
-                                                 from_goal=from_goal)
+                                                 from_goal=from_goal, release=release)
     out = attempt_result(problem, goal, v, model, free, ikm, rep, inputs, p, sol)
     out["_rep"] = rep  # the IK's own solution (warm starts of neighbours); not JSON
     return out

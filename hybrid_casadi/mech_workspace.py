@@ -54,10 +54,10 @@ DEFAULT_COLD_DIRECTIONS = 3
 included; `hybrid_casadi.dexterity_search.solve_circle`'s ``cold_directions``). The rest of a
 circle is reached by continuation and mirror images: on the paper's robot an unmet direction
 costs 20-70 s of cold starts and a continuation step 0.1-1 s (docs/workspace.md)."""
-TASK_VERSION = 5
+TASK_VERSION = 6
 """Part of every task's fingerprint: bump it when a task's result would change (2: coupled
 seeds, --cold-directions; 3: continuation in r; 4: halved warm steps, lean Hessian; 5: the
-cold IK's short soft stage)."""
+cold IK's short soft stage; 6: the placed magnet released warm from its held solve)."""
 
 UNITS = {"r": "m", "depth": "m", "angle": "rad", "met": "rad", "largest_arc": "rad",
          "geometric_met": "rad", "geometric_fold_met": "rad",
@@ -233,8 +233,9 @@ def circle_task(problem: Problem, target, plane: str, directions: int, model: st
             "worker": {"pid": os.getpid(), "nlp_builds": after - before, "nlp_cached": after}}
 
 
-FILL_VERSION = 1
-"""Version of the fill pass's tasks (`fill_task`), part of their fingerprints."""
+FILL_VERSION = 2
+"""Version of the fill pass's tasks (`fill_task`), part of their fingerprints (2: the walks'
+re-solve at the neighbour's target releases the magnet warm, `ik.RELEASE_WARM`)."""
 
 
 def fill_task(problem: Problem, target, plane: str, circle: dict, neighbours: list, model: str,
