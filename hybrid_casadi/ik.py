@@ -521,9 +521,9 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
     elif release is not None:
         rep = ikm.nlp.solve(release.x, ikm.anchored(p, release.x), lbx, ubx, lam_g0=release.lam_g,
                             lam_x0=release.lam_x, capped=False)
-        if not rep.success:
+        if not converged_point(rep):
             initial = ikm.var.unpack(release.x)
-    if from_rep is None and (rep is None or not rep.success):  # cold, or a failed warm start
+    if from_rep is None and (rep is None or not converged_point(rep)):  # cold, or a failed warm start
         if initial is not None:
             values = dict(initial)
             values.setdefault("ik_magnet_position", np.asarray(problem.magnet.position) / problem.tube.length)
@@ -543,6 +543,13 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
     inputs["field_direction"] /= np.linalg.norm(inputs["field_direction"])
     ikm.last = rep
     return ikm, rep, inputs, p, nodes_s, sol
+
+
+def converged_point(rep) -> bool:
+    """An IK solve ended at a point worth judging: IPOPT converged, or its search direction
+    became too small at a feasible point (max violation < 1e-9: IPOPT's way of saying it
+    cannot improve further; the forward re-solve decides whether that point is a solution)."""
+    return bool(rep.success or (rep.status == "Search_Direction_Becomes_Too_Small" and rep.max_violation < 1e-9))
 
 
 CONTINUATION = ((5e-3, math.radians(10.0)), (POSITION_TOL, DIRECTION_TOL))
@@ -576,7 +583,7 @@ def _continuation(ikm: IKModel, p, lbx, ubx, x0, warm=None):
             rep = ikm.nlp.solve(x0, pk, lbx, ubx, max_iter=cap)
         else:
             rep = ikm.nlp.solve(rep.x, pk, lbx, ubx, lam_g0=rep.lam_g, lam_x0=rep.lam_x, capped=False, max_iter=cap)
-        if stage == 0 and not rep.success:
+        if stage == 0 and not converged_point(rep):
             break
     return rep
 
@@ -936,7 +943,7 @@ def _attempt(problem, goal, v, model, free, warm, start, hint=None, from_rep=Non
         held = problem if hint is None else _hinted(problem, hint)
         _, rep_h, *_, fixed_sol = solve_ik(held, goal, v, model, False, False, start, free=free, hint=hint,
                                            hold_magnet=True)
-        if not rep_h.success:
+        if not converged_point(rep_h):
             *_, fixed_sol = solve_ik(held, goal, v, model, False, False, start,
                                      free=free - {"magnet-position"}, hint=hint)
         elif RELEASE_WARM:
@@ -970,9 +977,7 @@ def attempt_result(problem, goal, v, model, free, ikm, rep, inputs, p, sol) -> d
     pos_err = float(np.linalg.norm(tip - goal))
     dir_err = float(np.arccos(np.clip(tdir @ v, -1.0, 1.0)))
     problems = []
-    # a search direction too small at a feasible point is IPOPT's way of saying it cannot
-    # improve further; the round trip decides whether that point is a solution
-    converged = rep.success or (rep.status == "Search_Direction_Becomes_Too_Small" and rep.max_violation < 1e-9)
+    converged = converged_point(rep)
     if not converged:
         problems.append(f"IPOPT: {rep.status} (max constraint violation {rep.max_violation:.2e})")
     if fwd["status"] != "solved":

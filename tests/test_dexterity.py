@@ -258,6 +258,41 @@ def test_warm_continuation_everything_free_meets_neighbours():
         assert f["magnet_clearance"] >= problem.ik.magnet_clearance - 1e-6
 
 
+# a met pose of the sequential map (2026-12-21): front circle, r = 12.2337 mm, depth 110 mm, 90 deg
+MET_POSE = {"angle": math.pi / 2, "status": "solved", "start": "continuation", "tip": [0.0122337, 0.0, 0.110],
+            "tendon_tensions": [2.54451216936686], "base_rotation": 0.027086524433469452,
+            "insertion": 0.009172772294620811, "extended_balls": 2,
+            "magnet": {"position": [0.03775250981918869, 0.062472140481221516, 0.11042738605969099],
+                       "direction": [0.963749398571679, 0.22495364785502595, 0.1434676028566881]}}
+
+
+@pytest.mark.slow
+def test_a_met_pose_is_met_again_from_its_own_inputs():
+    """The fill pass's walks start by re-solving a neighbouring circle's met entry at its own
+    target from its inputs (`ds.seed_hint`). From the inputs of a met pose of the map
+    (`MET_POSE`; dexterity.toml, exact field, every input free, 10 intervals) the attempt must
+    meet the goal again (it did not while the placed magnet was released by a cold
+    continuation: `ik.RELEASE_WARM`), the forward re-solve with the inputs found (independent
+    of the IK) puts the tip on the goal, and the magnet stays near where it was."""
+    from hybrid_casadi import mech_workspace as mw
+
+    problem = load_problem(PROBLEMS / "dexterity.toml", ["solver.nodes=10"])
+    r = float(mw.default_r_values(problem)[1])
+    assert r == pytest.approx(0.0122337, abs=1e-7)
+    goal, v = mw.target_point(problem, r, 0.110), ds.direction_of("front", MET_POSE["angle"])
+    free = parse_free(ALL + ",magnet-position")
+    out, _ = ds.solve_direction(problem, goal, v, "sequential", free, hints=[ds.seed_hint(problem, MET_POSE)],
+                                max_cold=0)
+    assert out["status"] == "solved", out["reason"]
+    f = forward_result(with_inputs(ds._with_extension(problem, out["extended_balls"]), out["tendon_tensions"],
+                                   out["base_rotation"], out["magnet"]["direction"], out["magnet"]["position"],
+                                   out["insertion"], out["extended_balls"]), "sequential")
+    assert f["status"] == "solved" and f["stable"]
+    assert np.linalg.norm(np.asarray(f["tip"]) - goal) < POS_TOL
+    assert math.acos(float(np.clip(np.asarray(f["tip_direction"]) @ v, -1, 1))) < DIR_TOL
+    assert np.linalg.norm(np.asarray(out["magnet"]["position"]) - MET_POSE["magnet"]["position"]) < 5e-3
+
+
 def test_direction_of_planes():
     assert np.allclose(ds.direction_of("front", math.pi / 2), [0, 1, 0])
     assert np.allclose(ds.direction_of("side", math.pi / 2), [1, 0, 0])
