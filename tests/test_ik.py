@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import replace
 
 import numpy as np
@@ -135,16 +134,11 @@ def test_round_trip_place_magnet(problem):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("model", [
-    "sequential",
-    # KNOWN REGRESSION (open, issue 11): since the body-aware magnet keep-out and the free-input
-    # IK, goal 5 of the 12 (seed SEED + 3) is met only at a saddle in all 4 starts; not run by
-    # default (4 min) until the IK's starts are fixed: HYBRID_CASADI_LONG_TESTS=1 runs it
-    pytest.param("coupled", marks=pytest.mark.xfail(
-        not os.environ.get("HYBRID_CASADI_LONG_TESTS"), run=False, strict=True,
-        reason="known regression: 1 of 12 placed-magnet coupled goals lands on a saddle (issue 11)")),
-])
+@pytest.mark.parametrize("model", ["sequential", "coupled"])
 def test_round_trip_place_magnet_more(problem, model):
+    """12 seeded reachable placed-magnet goals per model. (Coupled: goal 5 of the 12 was met only
+    at a saddle from every start, a known regression from the body-aware keep-out until the
+    placed magnet was released warm from its held solve, `ik.RELEASE_WARM`, 2026-12-21.)"""
     pp = _placement_problem(problem)
     goals = reachable_goals(pp, model, 12, seed=SEED + 3, place_magnet=True)
     _check_round_trips(pp, model, goals, place_magnet=True, region=_in_region(pp.ik))
