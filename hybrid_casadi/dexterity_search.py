@@ -1008,13 +1008,20 @@ def _family_ends(problem: Problem, entries: list[dict], steps: dict, angles) -> 
         e["family_end"] = ends or None
 
 
+AT_SWITCH = "at_switch"
+"""The ``met_by_family`` key counting met poses without a family (``family`` null: the chain
+continues the tube's tangent within 0.5 deg, `hybrid_casadi.ik.family`)."""
+
+
 def circle_summary(entries: list[dict]) -> dict:
-    """Counts of a circle: met directions, per family, and the switches between families
-    (the angles between two consecutive met directions of different families)."""
+    """Counts of a circle: met directions, per family (`AT_SWITCH` for those without one),
+    and the switches between families (the angles between two consecutive met directions of
+    different families)."""
     met = [e for e in entries if e["status"] == "solved"]
     fams: dict[str, int] = {}
-    for e in met:
-        fams[str(e["family"])] = fams.get(str(e["family"]), 0) + 1
+    for e in met:  # a pose whose chain continues the tube's tangent has no family: at_switch
+        key = e["family"] or AT_SWITCH
+        fams[key] = fams.get(key, 0) + 1
     switches = []
     K = len(entries)
     for k in range(K):

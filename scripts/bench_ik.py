@@ -156,7 +156,7 @@ def _circle_run(model: str, K: int, field: str, nodes: int) -> float | None:
         out = real(*a, **k)
         kind = "warm" if k.get("from_rep") is not None else "cold"
         times[kind].append(time.perf_counter() - t0)
-        ok[kind] += bool(out[1].success)
+        ok[kind] += bool(ikmod.converged_point(out[1]))  # IPOPT's success, or a feasible point it could not improve
         return out
 
     ikmod.solve_ik = timed

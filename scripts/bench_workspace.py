@@ -12,6 +12,13 @@ times over workers x wall (utilisation), the longest task (a lower bound of the 
 whatever the number of workers) and the cluster start; and checks that every engine met the
 same directions. The load average is recorded before and after.
 
+The machine's own ceiling is measured first (``--no-ceiling`` skips it): one IK circle task
+(sequential, 8 front directions at (25, 0, 110) mm, NLP builds included) in one process
+alone, then the same task in two processes at once. Two processes on two cores are slower
+each than one alone where the cores share caches, memory bandwidth or a physical core under
+the hypervisor; 2 x (time alone) / (wall of the pair) is the speed-up 2 workers can reach at
+most on this machine, and the Dask rows are also given against it.
+
     python scripts/bench_workspace.py [--model sequential] [--nodes 10] [--directions 24]
         [--r-values 0.0229 0.0548] [--depth 0.110] [--workers 1 2] [--no-serial]
         [--depths Z ...] [--planes front side] [--max-cold N] [--cold-directions N|all]
@@ -39,6 +46,36 @@ def _drop_caches() -> None:
     statics._CACHE.clear()
 
 
+def _ceiling_task(problem_path: str, nodes: int) -> float:
+    """One process's share of `parallel_ceiling`: a fixed IK circle task (s)."""
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
+    import hybrid_casadi as hc
+    from hybrid_casadi.dexterity_search import solve_circle
+
+    problem = hc.load_problem(problem_path, [f"solver.nodes={nodes}"])
+    t0 = time.perf_counter()
+    solve_circle(problem, [0.025, 0.0, 0.110], "front", 8, "sequential", ALL_FREE)
+    return time.perf_counter() - t0
+
+
+def parallel_ceiling(problem_path: str, nodes: int) -> dict:
+    """The same task alone, then in two processes at once (fresh processes, spawned, so each
+    builds its NLPs as a worker does): times (s) and 2 x alone / pair, the largest speed-up 2
+    workers can have on this machine."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(1) as pool:
+        alone = pool.apply(_ceiling_task, (problem_path, nodes))
+    t0 = time.perf_counter()
+    with ctx.Pool(2) as pool:
+        each = pool.starmap(_ceiling_task, [(problem_path, nodes)] * 2)
+    pair = time.perf_counter() - t0
+    return {"alone_seconds": alone, "pair_seconds": each, "pair_wall_seconds": pair,
+            "ceiling_speedup": 2 * alone / max(each), "slowdown_each": max(each) / alone}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problem", default=str(Path(__file__).resolve().parents[1] / "problems" / "dexterity.toml"))
@@ -58,6 +95,7 @@ def main() -> None:
     ap.add_argument("--r-continuation", action="store_true",
                     help="each circle started from its neighbour in r (mech_workspace.compute's r_continuation)")
     ap.add_argument("--out", default="out/bench_workspace.json")
+    ap.add_argument("--no-ceiling", action="store_true", help="skip the machine's two-process ceiling")
     args = ap.parse_args()
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
@@ -78,6 +116,12 @@ def main() -> None:
         kw["max_cold"] = args.max_cold
     if args.cold_directions is not None:
         kw["cold_directions"] = None if args.cold_directions == "all" else int(args.cold_directions)
+    ceiling = None
+    if not args.no_ceiling:
+        ceiling = parallel_ceiling(args.problem, args.nodes)
+        print(f"machine ceiling: one task alone {ceiling['alone_seconds']:.1f} s, two at once "
+              f"{max(ceiling['pair_seconds']):.1f} s each (x{ceiling['slowdown_each']:.2f}): 2 workers reach "
+              f"at most {ceiling['ceiling_speedup']:.2f}x", flush=True)
     rows, met = [], {}
     runs = ([] if args.no_serial else [("serial", None)]) + [(f"dask x{n}", n) for n in args.workers]
     load_before = os.getloadavg()
@@ -108,12 +152,15 @@ def main() -> None:
     for r in rows:
         r["speedup"] = base / r["seconds"]
         r["efficiency"] = r["speedup"] / r["workers"]
+        if ceiling is not None and r["workers"] == 2:
+            r["of_ceiling"] = r["speedup"] / ceiling["ceiling_speedup"]
     first = next(iter(met.values()))
     same = all(v == first for v in met.values())
     out = {"problem": args.problem, "model": args.model, "nodes": args.nodes, "directions": args.directions,
            "r_values": args.r_values, "depths": args.depths or [args.depth], "planes": args.planes,
            "free": args.free, "cpus": os.cpu_count(), "r_continuation": args.r_continuation,
-           "same_statuses": same, "load_before": load_before, "load_after": os.getloadavg(), "rows": rows,
+           "same_statuses": same, "ceiling": ceiling, "load_before": load_before,
+           "load_after": os.getloadavg(), "rows": rows,
            "units": {"seconds": "s", "solves_per_second": "1/s", "depths": "m", "r_values": "m"}}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
@@ -122,6 +169,9 @@ def main() -> None:
     for r in rows:
         print(f"| {r['engine']} | {r['workers']} | {r['seconds']:.1f} | {r['solves_per_second']:.3f} | "
               f"{r['speedup']:.2f} | {r['efficiency']:.2f} | {r['utilisation']:.2f} | {r['longest_task']:.1f} |")
+    if ceiling is not None:
+        print(f"\nmachine ceiling of 2 workers: {ceiling['ceiling_speedup']:.2f}x; "
+              + "; ".join(f"{r['engine']} {r['of_ceiling']:.2f} of it" for r in rows if "of_ceiling" in r))
     print(f"\nsame met directions on every engine: {same}; {os.cpu_count()} CPUs; load average "
           f"{load_before[0]:.1f} before, {os.getloadavg()[0]:.1f} after")
 

@@ -97,6 +97,21 @@ def test_family_sign():
     assert ikmod.family({"tube_tip_rotation": R.tolist(), "tip_direction": R[:, 2].tolist()}, p) is None
 
 
+def test_circle_summary_counts_families_and_poses_at_the_switch():
+    """Hand-made circle of 6: up, up, (chain along the tube's tangent), down, unmet, down.
+    Counts per family with the null family as at_switch; a switch between consecutive met
+    directions of different families, the wrap-around (down at 300 deg -> up at 0) included."""
+    fams = ["chain_up", "chain_up", None, "chain_down", None, "chain_down"]
+    status = ["solved", "solved", "solved", "solved", "unreachable", "solved"]
+    entries = [{"angle": math.radians(60 * k), "family": f, "status": s, "seed": None}
+               for k, (f, s) in enumerate(zip(fams, status, strict=True))]
+    s = ds.circle_summary(entries)
+    assert s["met"] == 5
+    assert s["met_by_family"] == {"chain_up": 2, ds.AT_SWITCH: 1, "chain_down": 2}
+    between = [[round(math.degrees(a)) for a in w["between"]] for w in s["switches"]]
+    assert between == [[60, 120], [120, 180], [300, 0]]
+
+
 def test_mirror_inputs_mirror_the_forward_solve(problem):
     """The y -> -y image of a pose's inputs solves to the mirror image of its tip."""
     entry = {"tendon_tensions": [6.0], "base_rotation": 0.9, "insertion": 0.01, "extended_balls": 4,
