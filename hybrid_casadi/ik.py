@@ -654,6 +654,16 @@ GOAL_STEP = 1e-3
 paper's robot (every input free, exact field) an 11-step walk over 10.6 mm took 1.7-2 s."""
 
 
+EXACT_RETRY = True
+"""A warm step of `_direction_path` whose lean-Hessian solve (`LEAN_WARM_HESSIAN`) fails is
+retried once with the exact Hessian (the same step, start and iteration cap) before it is
+halved. Where the goal is not met during the step the field rows' multipliers are not small
+and the lean Hessian can stall: on the coupled front circle at (25, 0, 110) mm (every input
+free, exact field) 24 of its 59 lean warm steps ran into the 40-iteration cap (and 21 of them
+into a 150-iteration one); replayed with the exact Hessian, 15 of those 24 converged, in 1-30
+iterations (2026-12-21, docs/performance.md)."""
+
+
 PATH_HALVINGS = 2
 """A warm step of `_direction_path` that fails is retried from the last point reached with
 half the step, at most this many times (15 -> 7.5 -> 3.75 deg), before the cold-type
@@ -674,7 +684,9 @@ def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir, from_goa
     ``from_goal`` (that solution's goal, m), the goal moved on the straight line from it to the
     goal of ``p`` in steps of at most `GOAL_STEP`, together; each step a warm IPOPT solve at
     the real objective scales from the previous primal-dual point (at most `PATH_MAX_ITER`
-    iterations). A step that fails is halved, at most `PATH_HALVINGS` times (step-size control
+    iterations; with the lean Hessian, retried with the exact one when it fails, `EXACT_RETRY`).
+    A step that fails is halved (unless the goal and its direction stay put), at most
+    `PATH_HALVINGS` times (step-size control
     of a continuation: a family is followed in smaller steps where it bends), then redone by
     `_continuation` (soft, then real objective scales) from the last point reached."""
     i = ikm.par.slice("ik_goal_direction").start
@@ -692,12 +704,19 @@ def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir, from_goa
             pk[ig:ig + 3] = np.asarray(from_goal, float) + (goal - np.asarray(from_goal, float)) * t
         return pk
 
-    t, step, halvings = 0.0, 1.0 / n, 0
+    # a path whose parameters do not move (the same goal and direction: only the bounds or the
+    # anchor differ from the start's problem) has no smaller step to try: halving would solve
+    # the same NLP again from the same point
+    fixed = walk == 0 and angle < 1e-12
+    t, step, halvings = 0.0, 1.0 / n, (PATH_HALVINGS if fixed else 0)
     while t < 1.0 - 1e-12:
         t_next = min(1.0, t + step)
         pk = params(t_next)
         new = ikm.nlp.solve(rep.x, ikm.anchored(pk, rep.x), lbx, ubx, lam_g0=rep.lam_g,
                             lam_x0=rep.lam_x)  # capped
+        if not new.success and EXACT_RETRY and ikm.nlp.lean_rows is not None:
+            new = ikm.nlp.solve(rep.x, ikm.anchored(pk, rep.x), lbx, ubx, lam_g0=rep.lam_g,
+                                lam_x0=rep.lam_x, lean=False)  # the same step, the exact Hessian
         if not new.success:
             if halvings < PATH_HALVINGS:
                 halvings += 1

@@ -22,6 +22,13 @@ it beats a cold solve, and a cold solve of the one NLP after its pre-solves take
 iterations (the paper's 24 cases: median 25); a warm solve that needs more has failed at its
 job, and the callers fall back to a cold start. (Was 100: a failed warm start then cost up to
 100 iterations, 0.3-3.9 s, before the fallback.)"""
+WARM_MIN_REFINEMENT_STEPS = 0
+"""IPOPT's ``min_refinement_steps`` in the warm solvers (IPOPT's default 1: every search
+direction gets at least one step of iterative refinement). With 0 a step is refined only
+when its residual is not already small (IPOPT's ``residual_ratio_max``). The 27 warm IK steps
+of a 24-direction circle (sequential, exact field, 10 intervals), replayed five times
+interleaved on a loaded machine: 0.92x the time, the same 244 iterations, the solutions the
+same to 8e-14 (2026-12-21, docs/performance.md)."""
 
 
 @dataclass
@@ -130,7 +137,7 @@ class CompiledNLP:
         self._nlp = {"x": x, "p": p, "f": f, "g": g}
         self._options = options
         self._warm_max_iter = warm_max_iter
-        self._built: dict = {}  # (kind, print level) -> IPOPT solver; kind cold / warm / warm_full
+        self._built: dict = {}  # (kind, print level) -> IPOPT solver; kind cold / warm / warm_exact / warm_full
         self.g_function = ca.Function("g", [x, p], [g])
         self.fast = bool(fast)
         self._newton: KKTNewton | SparseKKTNewton | None = None
@@ -138,9 +145,10 @@ class CompiledNLP:
         self.build_seconds = time.perf_counter() - t0
 
     def _kind_options(self, kind: str, max_iter: int | None = None) -> dict:
-        """IPOPT options of the cold solver, the warm one (stops after `WARM_MAX_ITER`) or the
-        uncapped warm one; the warm ones, and a solver with its own iteration limit
-        ``max_iter``, share the cold solver's derivative functions."""
+        """IPOPT options of the cold solver, the warm one (stops after `WARM_MAX_ITER`; with
+        `lean_rows` its Hessian is `lean_hessian`), the capped warm one with the exact Hessian
+        (``warm_exact``) or the uncapped warm one; the warm ones, and a solver with its own
+        iteration limit ``max_iter``, share the cold solver's derivative functions."""
         options = dict(self._options)
         factory = options.pop("hess_lag_factory", None)  # a Hessian function built only when needed
         if kind == "cold" and max_iter is None:
@@ -153,12 +161,14 @@ class CompiledNLP:
         if kind == "cold":
             options["ipopt.max_iter"] = int(max_iter)
             return options
+        # no forced iterative refinement of the step (WARM_MIN_REFINEMENT_STEPS)
         options.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                         "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-7,
-                        "ipopt.warm_start_slack_bound_push": 1e-9})
+                        "ipopt.warm_start_slack_bound_push": 1e-9,
+                        "ipopt.min_refinement_steps": WARM_MIN_REFINEMENT_STEPS})
         # forward statics: a warm start that needs more than WARM_MAX_ITER iterations has failed
         # and the callers fall back to a cold start (None keeps the cold solver's limit)
-        if kind == "warm" and self._warm_max_iter is not None:
+        if kind in ("warm", "warm_exact") and self._warm_max_iter is not None:
             options["ipopt.max_iter"] = min(int(self._options.get("ipopt.max_iter", 500)), self._warm_max_iter)
         if kind == "warm" and self.lean_rows is not None:
             options["hess_lag"] = self.lean_hessian()
@@ -200,13 +210,14 @@ class CompiledNLP:
         return self._get("warm")
 
     def solve(self, x0, p, lbx=None, ubx=None, lam_g0=None, lam_x0=None, capped: bool = True,
-              fast: bool = True, max_iter: int | None = None) -> SolveReport:
+              fast: bool = True, max_iter: int | None = None, lean: bool = True) -> SolveReport:
         """Solve from ``x0``; with multipliers ``lam_g0`` (and ``lam_x0``) a warm start, which
         stops after `WARM_MAX_ITER` iterations unless ``capped=False`` (a start that is part of
         a cold solve sequence, e.g. after a pre-solve, keeps the full limit), and tries the
         Newton fast path first when the NLP has one (``fast=False``: IPOPT only). ``max_iter``
         sets this solve's iteration limit instead (a solver of its own, built once, sharing
-        the derivative functions)."""
+        the derivative functions). ``lean=False``: a capped warm solve with the exact Hessian
+        even where the NLP has `lean_rows`."""
         args = {"x0": x0, "p": p, "lbg": self.lbg, "ubg": self.ubg}
         if lbx is not None:
             args["lbx"], args["ubx"] = lbx, ubx
@@ -214,7 +225,7 @@ class CompiledNLP:
         if lam_g0 is not None:
             args["lam_g0"] = lam_g0
             args["lam_x0"] = lam_x0 if lam_x0 is not None else np.zeros(self.nx)
-            kind = "warm" if capped else "warm_full"
+            kind = ("warm" if lean or self.lean_rows is None else "warm_exact") if capped else "warm_full"
         if kind == "warm" and self.fast and fast and lbx is None:
             rep = self._newton_solve(x0, p, lam_g0)
             if rep is not None:

@@ -147,22 +147,23 @@ class _StubPath:
     (3)], the solution x is the goal direction reached; a warm step converges only when it
     turns the direction by at most ``reach`` (rad) from its start."""
 
-    def __init__(self, reach):
+    def __init__(self, reach, exact_reach=None):
         from types import SimpleNamespace
 
-        self.reach, self.steps = reach, []
+        self.reach, self.exact_reach, self.steps = reach, exact_reach, []
         self.par = SimpleNamespace(slice=lambda name: {"ik_goal": slice(0, 3), "ik_goal_direction": slice(3, 6)}[name])
-        self.nlp = SimpleNamespace(solve=self._solve)
+        # with exact_reach: an NLP with a lean warm Hessian, whose exact-Hessian solves reach that far
+        self.nlp = SimpleNamespace(solve=self._solve, lean_rows=None if exact_reach is None else np.arange(1))
 
     def anchored(self, p, x):
         return p
 
-    def _solve(self, x0, p, lbx, ubx, lam_g0=None, lam_x0=None, capped=True):
+    def _solve(self, x0, p, lbx, ubx, lam_g0=None, lam_x0=None, capped=True, lean=True):
         from types import SimpleNamespace
 
         turn = math.acos(float(np.clip(np.asarray(x0) @ p[3:6], -1, 1)))
-        ok = turn <= self.reach + 1e-12
-        self.steps.append((turn, ok))
+        ok = turn <= (self.reach if lean else self.exact_reach) + 1e-12
+        self.steps.append((turn, ok) if lean else (turn, ok, "exact"))
         return SimpleNamespace(x=np.array(p[3:6]) if ok else np.asarray(x0), lam_g=None, lam_x=None, success=ok)
 
 
@@ -198,6 +199,26 @@ def test_a_failed_warm_step_is_halved_before_the_cold_fallback(monkeypatch, reac
         assert [round(math.degrees(turn), 9) for turn, _ in stub.steps[:3]] == [15.0, 7.5, 3.75]
         assert len(fallbacks) == 4
         np.testing.assert_allclose(fallbacks[-1], b, atol=1e-12)
+
+
+def test_a_failed_lean_warm_step_is_retried_with_the_exact_hessian(monkeypatch):
+    """`ik.EXACT_RETRY`: a 15-degree step whose lean-Hessian solve fails is solved again, the
+    same step from the same point, with the exact Hessian before any halving; when that
+    converges the path goes on (no halving, no cold fallback); without the retry the step is
+    halved."""
+    a, b = ds.direction_of("front", 0.0), ds.direction_of("front", math.radians(15.0))
+    p = np.concatenate([[0.025, 0.0, 0.11], b])
+    start = _StubPath(0).nlp.solve(a, np.concatenate([[0, 0, 0], a]), 0, 0)
+    monkeypatch.setattr(ikmod, "_continuation", lambda *a, **k: pytest.fail("no cold fallback expected"))
+    stub = _StubPath(math.radians(3.0), exact_reach=math.radians(20.0))
+    rep = ikmod._direction_path(stub, p, None, None, start, a, b)
+    np.testing.assert_allclose(rep.x, b, atol=1e-12)
+    assert [(round(math.degrees(s[0]), 9), *s[1:]) for s in stub.steps] == [(15.0, False), (15.0, True, "exact")]
+    monkeypatch.setattr(ikmod, "EXACT_RETRY", False)
+    stub = _StubPath(math.radians(4.0), exact_reach=math.radians(20.0))
+    rep = ikmod._direction_path(stub, p, None, None, start, a, b)
+    np.testing.assert_allclose(rep.x, b, atol=1e-12)
+    assert all(len(s) == 2 for s in stub.steps) and sum(not s[1] for s in stub.steps) == 2  # 15, 7.5 failed
 
 
 class _StubStages:

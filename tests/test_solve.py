@@ -83,6 +83,23 @@ def test_capped_warm_solve_with_a_lean_hessian_meets_the_exact_kkt_point():
     np.testing.assert_allclose(rep.lam_g, ref.lam_g, atol=1e-7)
 
 
+def test_a_capped_warm_solve_can_take_the_exact_hessian():
+    """``lean=False``: the capped warm solve of an NLP with lean rows runs with the exact
+    Hessian (the cold solver's function), keeps the warm cap, lands on the same KKT point as
+    the lean one, and is a solver of its own (the lean warm solver is unchanged)."""
+    ref = _lean_nlp(None).solve(np.array([0.8, 0.6, 0.4]), [])
+    nlp = _lean_nlp([0, 1])
+    start = ref.x + np.array([0.05, -0.03, 0.04])
+    exact = nlp.solve(start, [], lam_g0=ref.lam_g * 1.3, lean=False)
+    assert exact.success, exact.status
+    solver = nlp._get("warm_exact")
+    assert solver.get_function("nlp_hess_l").name() == "nlp_hess_l"
+    assert nlp.warm_solver.get_function("nlp_hess_l").name() == "nlp_hess_l_lean"
+    np.testing.assert_allclose(exact.x, ref.x, atol=1e-9)
+    short = nlp.solve(np.array([2.0, 1.0, 1.0]), [], lam_g0=np.zeros(2), lean=False)
+    assert short.iterations <= solve.WARM_MAX_ITER
+
+
 def test_a_solve_with_its_own_iteration_limit_stops_there_and_shares_the_derivatives():
     """``max_iter``: the cold solve of the hand-made NLP from (2, 1, 1) needs more than 2
     IPOPT iterations; capped at 2 it stops there (IPOPT's status says so), the uncapped one
