@@ -224,9 +224,10 @@ def _seeded_coupled(problem: Problem, goal, v, free: frozenset[str], hint: dict)
     magnet distance back to the seed's. With the magnet free, it is released at each stage
     (farthest first; a capped warm step from the held solve, `ik._direction_path`: the
     uncapped warm release of `ik.RELEASE_WARM` ran into its 300 iterations at the first
-    stage of the coupled front circle at (25, 0, 110) mm, 2026-12-21) and the first released pose that is met (stable, within 0.1 mm and 0.5
-    deg) is returned; else the best attempt (`ik.attempt_result`). Every stage's IK point
-    meets the goal as well as it can (a least-squares objective), so a stage need not.
+    stage of the coupled front circle at (25, 0, 110) mm, 2026-12-21), and the first
+    released pose that is met (stable, within 0.1 mm and 0.5 deg) is returned; else the best
+    attempt (`ik.attempt_result`). Every stage's IK point meets the goal as well as it can (a
+    least-squares objective), so a stage need not.
     """
     from .statics import get_model, solve_forward, structure_for
 
