@@ -221,6 +221,27 @@ def test_a_failed_lean_warm_step_is_retried_with_the_exact_hessian(monkeypatch):
     assert all(len(s) == 2 for s in stub.steps) and sum(not s[1] for s in stub.steps) == 2  # 15, 7.5 failed
 
 
+def test_a_failed_step_whose_goal_stays_put_is_not_halved(monkeypatch):
+    """A path from a point of the same goal and direction (the release of a held magnet:
+    only the bounds differ) has no smaller step: a failed solve goes to the cold-type
+    continuation at once, not through halvings that would solve the same NLP again."""
+    a = ds.direction_of("front", 0.0)
+    p = np.concatenate([[0.025, 0.0, 0.11], a])
+    start = _StubPath(0).nlp.solve(a, np.concatenate([[0, 0, 0], a]), 0, 0)
+    stub = _StubPath(-1.0)  # every solve fails
+    fallbacks = []
+
+    def fallback(ikm, pk, lbx, ubx, x0, warm=None):
+        from types import SimpleNamespace
+
+        fallbacks.append(np.array(pk[3:6]))
+        return SimpleNamespace(x=np.array(pk[3:6]), success=True, lam_g=None, lam_x=None)
+
+    monkeypatch.setattr(ikmod, "_continuation", fallback)
+    rep = ikmod._direction_path(stub, p, None, None, start, a, a)
+    assert rep.success and len(stub.steps) == 1 and len(fallbacks) == 1
+
+
 class _StubStages:
     """A stand-in IK model for `ik._continuation` that records each stage's objective scales
     and iteration limit; the soft stage converges when ``soft_ok``."""
