@@ -23,12 +23,15 @@ iterations (the paper's 24 cases: median 25); a warm solve that needs more has f
 job, and the callers fall back to a cold start. (Was 100: a failed warm start then cost up to
 100 iterations, 0.3-3.9 s, before the fallback.)"""
 WARM_MIN_REFINEMENT_STEPS = 0
-"""IPOPT's ``min_refinement_steps`` in the warm solvers (IPOPT's default 1: every search
-direction gets at least one step of iterative refinement). With 0 a step is refined only
-when its residual is not already small (IPOPT's ``residual_ratio_max``). The 27 warm IK steps
-of a 24-direction circle (sequential, exact field, 10 intervals), replayed five times
+"""IPOPT's ``min_refinement_steps`` in the capped warm solvers (IPOPT's default 1: every
+search direction gets at least one step of iterative refinement). With 0 a step is refined
+only when its residual is not already small (IPOPT's ``residual_ratio_max``). The 27 warm IK
+steps of a 24-direction circle (sequential, exact field, 10 intervals), replayed five times
 interleaved on a loaded machine: 0.92x the time, the same 244 iterations, the solutions the
-same to 8e-14 (2026-12-21, docs/performance.md)."""
+same to 8e-14 (2026-12-21, docs/performance.md). Not in the uncapped warm solver, the second
+stage of a cold IK solve and the release of a held magnet: there it changed which of the 12
+coupled placed-magnet round trips of tests/test_ik.py were met (11 of 12; a long path from a
+far start is chaotic in such changes)."""
 
 
 @dataclass
@@ -161,11 +164,11 @@ class CompiledNLP:
         if kind == "cold":
             options["ipopt.max_iter"] = int(max_iter)
             return options
-        # no forced iterative refinement of the step (WARM_MIN_REFINEMENT_STEPS)
         options.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                         "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-7,
-                        "ipopt.warm_start_slack_bound_push": 1e-9,
-                        "ipopt.min_refinement_steps": WARM_MIN_REFINEMENT_STEPS})
+                        "ipopt.warm_start_slack_bound_push": 1e-9})
+        if kind in ("warm", "warm_exact"):  # the capped ones: no forced iterative refinement
+            options["ipopt.min_refinement_steps"] = WARM_MIN_REFINEMENT_STEPS
         # forward statics: a warm start that needs more than WARM_MAX_ITER iterations has failed
         # and the callers fall back to a cold start (None keeps the cold solver's limit)
         if kind in ("warm", "warm_exact") and self._warm_max_iter is not None:
