@@ -138,6 +138,16 @@ def solve_direction(problem: Problem, goal, v, model: str, free: frozenset[str],
     return best, steps
 
 
+SEED_STRIDE = 3
+"""In a seeded circle's first sweep the seed start is tried at every SEED_STRIDE-th direction
+only (a_0, a_3, ...; the others by continuation from the previous one); the seeds of the
+directions still unmet after the sweeps both ways are tried then (`solve_circle`'s
+``seed_stride``). A failed seeded coupled attempt costs about 100 s (`_seeded_coupled`'s
+homotopy), a continuation step a second: on the coupled front circle at r = 1.6 mm (paper
+robot, every input free, exact field) nine seeds at 0-120 deg failed in 900 of the circle's
+937 s before the one at 135 deg met and continuation did the rest (2026-12-21)."""
+
+
 SEEDED = "sequential seed"
 """The ``start`` of a coupled attempt begun at its sequential seed entry's inputs: "sequential
 seed (met)" or "sequential seed (unmet: its closest pose)"."""
@@ -342,7 +352,7 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
                  mirrors: bool = True, second_look_on: bool = False,
                  cold_budget: float | None = None, cold_directions: int | None = None,
                  seed_model: str | None = "sequential", seed_cold: bool = False,
-                 neighbour_entries: list[dict] | None = None) -> list[dict]:
+                 neighbour_entries: list[dict] | None = None, seed_stride: int = SEED_STRIDE) -> list[dict]:
     """Solve K approach directions around one plane's circle at ``target`` (one task).
 
     Parameters
@@ -390,6 +400,10 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         not meet (off by default: the seed circle already tried them on the sequential
         model, and a coupled cold start costs minutes). Directions without a seed pose
         (its cold starts skipped by the budget) get them either way.
+    seed_stride : int
+        With a seed: the first sweep tries the seed at directions k with k % seed_stride == 0
+        only, the others by continuation; a direction still unmet after the sweeps both ways
+        then gets its seed (`SEED_STRIDE`; 1: every direction's seed in the first sweep).
     neighbour_entries : list of dict, optional
         The K entries of a finished circle of the same plane at a nearby target (the
         mechanics workspace's continuation in r, `hybrid_casadi.mech_workspace.compute`):
@@ -413,6 +427,8 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         raise ProblemError(f"dexterity: seed_model must be 'sequential' or None, got {seed_model!r}")
     if not isinstance(directions, int | np.integer) or directions < 1:
         raise ProblemError(f"dexterity: --directions must be a positive integer, got {directions!r}")
+    if not isinstance(seed_stride, int | np.integer) or seed_stride < 1:
+        raise ProblemError(f"dexterity: seed_stride must be a positive integer, got {seed_stride!r}")
     if cold_directions is not None and (not isinstance(cold_directions, int | np.integer) or cold_directions < 1):
         raise ProblemError(f"--cold-directions must be a positive integer, got {cold_directions!r}")
     free = ikmod.parse_free(free)
@@ -488,6 +504,7 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         return [path[j]] if path[j] is not None else []
 
     mirrored: set = set()
+    deferred: set[int] = set()  # directions whose seed the first sweep left for later (seed_stride)
 
     continued: set[tuple[int, int]] = set()  # (direction, id of the start's IK point) tried
     kept_alive: list = []  # the IK points of `continued` (their ids stay theirs)
@@ -571,7 +588,14 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         for k in range(K):
             t0 = time.perf_counter()
             src = untried(k, through(k - 1))
-            hints = [h for h in (seeds[k], None if src else take_near(k)) if h is not None]
+            seed_k = seeds[k]
+            if seed_k is not None and k % seed_stride:  # its seed after the sweeps, if still unmet
+                deferred.add(k)
+                seed_k = None
+                cold_done[k] = not seed_cold
+                if not src:
+                    continue
+            hints = [h for h in (seed_k, None if src else take_near(k)) if h is not None]
             why = out_of_cold() if not src and not hints and k > 0 else None
             if why:
                 skipped.add(k)
@@ -587,6 +611,16 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
             if both_ways:
                 changed |= sweep(range(K - 1, -1, -1), +1)
                 changed |= sweep(range(K), -1)  # and forwards again from what that found
+            for k in sorted(deferred):  # the seeds the first sweep left out, where still unmet
+                deferred.discard(k)
+                if solved(k):
+                    continue
+                t0 = time.perf_counter()
+                out, st = solve_direction(problem, goal, vs[k], model, free, hints=[seeds[k]], max_cold=0)
+                record(k, out, st, time.perf_counter() - t0)
+                if solved(k):
+                    changed = True
+                    spread(k)
             # mirror images of solved directions (cheap, often on a family), then the ranked
             # cold starts where nothing met the goal; each new solution is continued both
             # ways through the unmet directions next to it

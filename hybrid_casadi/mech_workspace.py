@@ -623,6 +623,11 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
     from .document import to_document
 
     doc = to_document(problem)
+    seed_fp = {}  # the coupled circles' seed order (the sequential tasks do not depend on it)
+    if model == "coupled":
+        from .dexterity_search import SEED_STRIDE
+
+        seed_fp = {"seed_stride": SEED_STRIDE}
     by_place = {}  # (depth index, r index, plane) -> (key, fingerprint, args, depth, r, plane)
     chained = r_continuation and model in MECH_MODELS
     pred = chain_predecessors(problem, r_values) if chained else [None] * len(r_values)
@@ -639,6 +644,7 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
                                           "directions": directions, "model": model, "free": list(free)}
                                          | ({} if max_cold == DEFAULT_MAX_COLD else {"max_cold": max_cold})
                                          | {"cold_directions": cold_directions}
+                                         | seed_fp
                                          | ({} if before is None else {"starts_from": before}))
                 return fps[i]
 

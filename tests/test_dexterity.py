@@ -830,7 +830,7 @@ def test_coupled_circle_is_seeded_from_the_sequential_circle(monkeypatch):
 
     monkeypatch.setattr(ds, "solve_direction", fake)
     target = [0.025, 0.0, 0.110]
-    entries = ds.solve_circle(p, target, "front", K, "coupled", free)
+    entries = ds.solve_circle(p, target, "front", K, "coupled", free, seed_stride=1)
     seq = [c for c in calls if c[0] == "sequential"]
     cpl = [c for c in calls if c[0] == "coupled"]
     assert calls.index(cpl[0]) > calls.index(seq[-1])  # the seed circle first
@@ -859,6 +859,61 @@ def test_coupled_circle_is_seeded_from_the_sequential_circle(monkeypatch):
     assert all(c[0] == "sequential" for c in calls)
     with pytest.raises(ProblemError, match="seed_model"):
         ds.solve_circle(p, target, "front", K, "coupled", free, seed_model="closed-form")
+
+
+@pytest.mark.parametrize("only_from_seed", [(), (1,)])
+def test_seeds_at_every_third_direction_first_the_rest_after_the_sweeps(monkeypatch, only_from_seed):
+    """Stubbed solver, K = 6, every sequential seed met; the coupled IK meets 90 deg (k = 3)
+    from its seed and any direction by continuation from a met neighbour, except the
+    directions in ``only_from_seed``, met from their own seed only. With `ds.SEED_STRIDE` 3
+    the first sweep tries the seeds at k = 0 and 3 alone, continuation carries the circle
+    both ways, and a direction still unmet after the sweeps gets its seed then; every
+    direction ends met. With seed_stride=1 every direction up to the first met one spends its
+    seed in the first sweep."""
+    from types import SimpleNamespace
+
+    p, free = _all_free()
+    K = 6
+    seeded_at, met = [], set()
+
+    def out_for(v, status):
+        return {"status": status, "reason": None if status == "solved" else "stub",
+                "forward": {"status": "solved", "stable": True}, "_rep": SimpleNamespace(success=True),
+                "direction": list(v), "extended_balls": 4, "position_error": 0.0 if status == "solved" else 0.01,
+                "direction_error": 0.0, "start": "stub", "tendon_tensions": [1.0], "base_rotation": 0.0,
+                "insertion": 0.01, "magnet": {"position": [0.05, 0.0, 0.2], "direction": [0.0, 1.0, 0.0]},
+                "magnet_clearance": 0.02, "tip": [0.025, 0.0, 0.11], "tip_direction": list(v), "stable": True,
+                "family": "chain_up", "warnings": [], "solver": {"status": "Solve_Succeeded", "iterations": 5},
+                "free": sorted(free), "goal": [0.025, 0.0, 0.11]}
+
+    def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
+        k = int(round(math.degrees(math.atan2(v[1], v[0])) / 60.0)) % K
+        if model == "sequential":
+            return out_for(v, "solved"), []
+        assert max_cold == 0  # seeded: never a ranked coupled cold start
+        seeded = [h for h in hints if h.get("label", "").startswith(ds.SEEDED)]
+        from_met = any(int(round(nb["angle"] / (2 * math.pi / K))) % K in met for nb in neighbours)
+        ok = from_met and k not in only_from_seed  # the continuation first, as solve_direction does
+        if not ok and seeded:
+            seeded_at.append(k)
+            ok = k in (3, *only_from_seed)
+        if ok:
+            met.add(k)
+        return out_for(v, "solved" if ok else "unreachable"), []
+
+    monkeypatch.setattr(ds, "solve_direction", fake)
+    target = [0.025, 0.0, 0.110]
+    entries = ds.solve_circle(p, target, "front", K, "coupled", free, mirrors=False)
+    assert ds.SEED_STRIDE == 3
+    assert all(e["status"] == "solved" for e in entries)
+    assert seeded_at == [0, 3, *only_from_seed]
+    seeded_at.clear()
+    met.clear()
+    entries = ds.solve_circle(p, target, "front", K, "coupled", free, mirrors=False, seed_stride=1)
+    assert all(e["status"] == "solved" for e in entries)
+    assert seeded_at == ([0, 1] if only_from_seed else [0, 1, 2, 3])  # up to the first met seed
+    with pytest.raises(ProblemError, match="seed_stride"):
+        ds.solve_circle(p, target, "front", K, "coupled", free, seed_stride=0)
 
 
 @pytest.mark.slow
