@@ -145,7 +145,9 @@ directions still unmet after the sweeps both ways are tried then (`solve_circle`
 ``seed_stride``). A failed seeded coupled attempt costs about 100 s (`_seeded_coupled`'s
 homotopy), a continuation step a second: on the coupled front circle at r = 1.6 mm (paper
 robot, every input free, exact field) nine seeds at 0-120 deg failed in 900 of the circle's
-937 s before the one at 135 deg met and continuation did the rest (2026-12-21)."""
+937 s before the one at 135 deg met and continuation did the rest. The same circle, the two
+runs at once on the 2 cores: 244.6 s with a stride of 3 against 501.5 s with 1, 24/24 both
+(2026-12-21)."""
 
 
 SEEDED = "sequential seed"
