@@ -543,6 +543,16 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
                 out, st = solve_direction(problem, goal, vs[j], model, free, neighbours=src, max_cold=0)
                 record(j, out, st, time.perf_counter() - t0)
 
+    def attempt(k, **starts) -> bool:
+        """`solve_direction` at k with ``starts``; a new solution is continued both ways
+        (`spread`). Returns whether k is solved now."""
+        t0 = time.perf_counter()
+        out, st = solve_direction(problem, goal, vs[k], model, free, **starts)
+        record(k, out, st, time.perf_counter() - t0)
+        if solved(k):
+            spread(k)
+        return solved(k)
+
     def sweep(order, side) -> bool:
         """Continuation over the unmet directions in ``order``, each from direction k + side."""
         changed = False
@@ -552,12 +562,9 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
             src = untried(k, through(k + side))
             if not src:
                 continue
-            t0 = time.perf_counter()
-            out, st = solve_direction(problem, goal, vs[k], model, free, neighbours=src, max_cold=0)
-            record(k, out, st, time.perf_counter() - t0)
-            if solved(k):  # continued both ways at once: a sweep in one direction would
-                changed = True  # leave the other neighbour to a cold start
-                spread(k)
+            # a new solution is continued both ways at once: a sweep in one direction would
+            # leave the other neighbour to a cold start
+            changed |= attempt(k, neighbours=src, max_cold=0)
         return changed
 
     def solved(k):
@@ -615,14 +622,8 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
                 changed |= sweep(range(K), -1)  # and forwards again from what that found
             for k in sorted(deferred):  # the seeds the first sweep left out, where still unmet
                 deferred.discard(k)
-                if solved(k):
-                    continue
-                t0 = time.perf_counter()
-                out, st = solve_direction(problem, goal, vs[k], model, free, hints=[seeds[k]], max_cold=0)
-                record(k, out, st, time.perf_counter() - t0)
-                if solved(k):
-                    changed = True
-                    spread(k)
+                if not solved(k):
+                    changed |= attempt(k, hints=[seeds[k]], max_cold=0)
             # mirror images of solved directions (cheap, often on a family), then the ranked
             # cold starts where nothing met the goal; each new solution is continued both
             # ways through the unmet directions next to it
@@ -634,28 +635,17 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
                     hints = [mirror_inputs(problem, best[j]) | {"label": f"mirror of {math.degrees(angles[j]):.1f} deg"}
                              for j in src if solved(j) and (j, k) not in mirrored]
                     mirrored.update((j, k) for j in src)
-                    if not hints:
-                        continue
-                    t0 = time.perf_counter()
-                    out, st = solve_direction(problem, goal, vs[k], model, free, hints=hints, max_cold=0)
-                    record(k, out, st, time.perf_counter() - t0)
-                    if solved(k):
-                        changed = True
-                        spread(k)
+                    if hints:
+                        changed |= attempt(k, hints=hints, max_cold=0)
             while True:  # the unmet direction farthest from every solved one first (a gap's middle)
                 todo = [k for k in range(K) if not solved(k) and not cold_done[k]]
                 if not todo:
                     break
                 k = max(todo, key=lambda k: (gap(k), -k))
                 near_k = take_near(k)
-                if near_k is not None:  # the neighbouring circle's start first: no cold start spent
-                    t0 = time.perf_counter()
-                    out, st = solve_direction(problem, goal, vs[k], model, free, hints=[near_k], max_cold=0)
-                    record(k, out, st, time.perf_counter() - t0)
-                    if solved(k):
-                        changed = True
-                        spread(k)
-                        continue
+                if near_k is not None and attempt(k, hints=[near_k], max_cold=0):  # no cold start spent
+                    changed = True
+                    continue
                 why = out_of_cold()
                 if why:  # no ranked cold start here (the others still get their neighbour's start)
                     cold_done[k] = True
@@ -665,12 +655,7 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
                 cold_done[k] = True
                 cold_tried[0] += 1
                 skipped.discard(k)
-                t0 = time.perf_counter()
-                out, st = solve_direction(problem, goal, vs[k], model, free, max_cold=max(1, max_cold))
-                record(k, out, st, time.perf_counter() - t0)
-                if solved(k):
-                    changed = True
-                    spread(k)
+                changed |= attempt(k, max_cold=max(1, max_cold))
             if not changed:
                 break
     entries = []
