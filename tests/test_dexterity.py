@@ -657,15 +657,15 @@ def _front_index(v, K: int) -> int:
     return int(round(math.atan2(v[1], v[0]) * K / (2 * math.pi))) % K
 
 
-def _stub_attempt(v, status, stable, start, free) -> dict:
+def _stub_attempt(v, status, stable, start, free, tension: float = 1.0, position_error: float = 0.0) -> dict:
     """An IK attempt as `dexterity_search.solve_direction` returns it, for the stubbed-solver
     tests of the circle search (converged IK point, forward re-solve solved; met or a saddle)."""
     from types import SimpleNamespace
 
     return {"status": status, "reason": None if status == "solved" else "saddle",
             "forward": {"status": "solved", "stable": stable}, "_rep": SimpleNamespace(success=True),
-            "direction": list(v), "extended_balls": 4, "position_error": 0.0, "direction_error": 0.0,
-            "start": start, "tendon_tensions": [1.0], "base_rotation": 0.0, "insertion": 0.01,
+            "direction": list(v), "extended_balls": 4, "position_error": position_error, "direction_error": 0.0,
+            "start": start, "tendon_tensions": [tension], "base_rotation": 0.0, "insertion": 0.01,
             "magnet": {"position": [0.05, 0.0, 0.2], "direction": [0.0, 1.0, 0.0]}, "magnet_clearance": 0.02,
             "tip": [0.025, 0.0, 0.11], "tip_direction": list(v), "stable": stable, "family": "chain_up",
             "warnings": [], "solver": {"status": "Solve_Succeeded", "iterations": 5}, "free": sorted(free),
@@ -800,21 +800,13 @@ def test_coupled_circle_is_seeded_from_the_sequential_circle(monkeypatch):
     ranked cold start; no ranked coupled cold start is tried where a seed exists (unless
     seed_cold); the entries carry the seed and the summary its met count; seed_model=None and
     the sequential model itself are not seeded."""
-    from types import SimpleNamespace
 
     p, free = _all_free()
     K = 4
     calls = []
 
     def out_for(v, status, stable, start, tension):
-        return {"status": status, "reason": None if status == "solved" else "stub",
-                "forward": {"status": "solved", "stable": stable}, "_rep": SimpleNamespace(success=True),
-                "direction": list(v), "extended_balls": 4, "position_error": 0.0 if status == "solved" else 0.01,
-                "direction_error": 0.0, "start": start, "tendon_tensions": [tension], "base_rotation": 0.0,
-                "insertion": 0.01, "magnet": {"position": [0.05, 0.0, 0.2], "direction": [0.0, 1.0, 0.0]},
-                "magnet_clearance": 0.02, "tip": [0.025, 0.0, 0.11], "tip_direction": list(v), "stable": stable,
-                "family": "chain_up", "warnings": [], "solver": {"status": "Solve_Succeeded", "iterations": 5},
-                "free": sorted(free), "goal": [0.025, 0.0, 0.11]}
+        return _stub_attempt(v, status, stable, start, free, tension, 0.0 if status == "solved" else 0.01)
 
     def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
         k = int(round(math.degrees(math.atan2(v[1], v[0])) / 90.0)) % K
@@ -870,21 +862,13 @@ def test_seeds_at_every_third_direction_first_the_rest_after_the_sweeps(monkeypa
     both ways, and a direction still unmet after the sweeps gets its seed then; every
     direction ends met. With seed_stride=1 every direction up to the first met one spends its
     seed in the first sweep."""
-    from types import SimpleNamespace
 
     p, free = _all_free()
     K = 6
     seeded_at, met = [], set()
 
     def out_for(v, status):
-        return {"status": status, "reason": None if status == "solved" else "stub",
-                "forward": {"status": "solved", "stable": True}, "_rep": SimpleNamespace(success=True),
-                "direction": list(v), "extended_balls": 4, "position_error": 0.0 if status == "solved" else 0.01,
-                "direction_error": 0.0, "start": "stub", "tendon_tensions": [1.0], "base_rotation": 0.0,
-                "insertion": 0.01, "magnet": {"position": [0.05, 0.0, 0.2], "direction": [0.0, 1.0, 0.0]},
-                "magnet_clearance": 0.02, "tip": [0.025, 0.0, 0.11], "tip_direction": list(v), "stable": True,
-                "family": "chain_up", "warnings": [], "solver": {"status": "Solve_Succeeded", "iterations": 5},
-                "free": sorted(free), "goal": [0.025, 0.0, 0.11]}
+        return _stub_attempt(v, status, True, "stub", free, 1.0, 0.0 if status == "solved" else 0.01)
 
     def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
         k = int(round(math.degrees(math.atan2(v[1], v[0])) / 60.0)) % K
