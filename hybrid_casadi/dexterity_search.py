@@ -221,6 +221,14 @@ SEED_PULL = (4.0, 3.0, 2.2, 1.6, 1.25, 1.0)
 ik.magnet_max_distance) of the stages of `_seeded_coupled`, farthest first."""
 
 
+SEED_STOP_AT_FAILED_HOLD = True
+"""`_seeded_coupled` ends its homotopy at the first stage whose held-magnet solve does not
+converge (`ik.converged_point`): the next stage would start warm from that point."""
+SEED_RELEASE_FALLBACK_LAST_ONLY = True
+"""`_seeded_coupled` releases the magnet warm only (no cold-type continuation after a failed
+warm release, `ik._direction_path`'s ``cold_fallback``) at every stage but the last."""
+
+
 def _seeded_coupled(problem: Problem, goal, v, free: frozenset[str], hint: dict) -> dict:
     """A coupled IK attempt started at a sequential solution's inputs (``hint``), through a
     homotopy in the magnet's distance (`SEED_PULL`).
@@ -240,11 +248,17 @@ def _seeded_coupled(problem: Problem, goal, v, free: frozenset[str], hint: dict)
     released pose that is met (stable, within 0.1 mm and 0.5 deg) is returned; else the best
     attempt (`ik.attempt_result`). Every stage's IK point meets the goal as well as it can (a
     least-squares objective), so a stage need not.
-    """
-    from .statics import get_model, solve_forward, structure_for
 
+    A held solve that does not converge ends the homotopy (the next stage would start warm
+    from its point), and a failed warm release is redone by the cold-type continuation only
+    at the last stage (`_magnet_homotopy`). Instrumented on the coupled front circle at
+    (25, 0, 110) mm (2026-12-21): the five seeded attempts took 22-86 s of CPU each, most of
+    it in releases at far stages that ended in the continuation's soft stage (150 iterations,
+    7-9 s each) and in held solves continued from a failed stage; the met releases were warm
+    ones at a nearer stage (0.2-2 s). With both rules 5.5-16 s each, the circle 72 s of CPU
+    against 210 s, 24/24 both.
+    """
     goal = np.asarray(goal, float)
-    L = problem.tube.length
     ik = problem.ik
     mpos = np.asarray(hint["magnet_position"], float)
     d = float(np.linalg.norm(mpos - goal))
@@ -255,13 +269,19 @@ def _seeded_coupled(problem: Problem, goal, v, free: frozenset[str], hint: dict)
         if not dists or dist < dists[-1] - 1e-9:
             dists.append(dist)
     stages = [goal + dist * u for dist in dists]
+    return _magnet_homotopy(problem, goal, v, free, hint, stages, _coupled_start(problem, hint, stages[0]))
 
-    def at(pos):
-        return ikmod._hinted(problem, hint | {"magnet_position": list(pos)})
 
-    # the coupled equilibrium at the farthest stage, from the sequential one there
-    first = ikmod.with_inputs(at(stages[0]), hint["tensions"], hint["phi"], hint["magnet_direction"],
-                              stages[0], hint["insertion"])
+def _coupled_start(problem: Problem, hint: dict, magnet_position) -> dict:
+    """The coupled IK's start at the homotopy's farthest stage (`_seeded_coupled`): the
+    coupled equilibrium at the seed's inputs with the magnet at ``magnet_position``, solved
+    from the sequential one there, as named IK variable blocks."""
+    from .statics import get_model, solve_forward, structure_for
+
+    L = problem.tube.length
+    first = ikmod.with_inputs(ikmod._hinted(problem, hint | {"magnet_position": list(magnet_position)}),
+                              hint["tensions"], hint["phi"], hint["magnet_direction"], magnet_position,
+                              hint["insertion"])
     fm_s, rep_s, _, _ = solve_forward(first, "sequential", refine=False)
     st, nodes_s = structure_for(first, "coupled")
     fm = get_model(st, first.solver.tolerance, first.solver.max_iterations)
@@ -272,8 +292,22 @@ def _seeded_coupled(problem: Problem, goal, v, free: frozenset[str], hint: dict)
     n_c = fm.n_tube_rows
     values |= {"ik_tension": list(hint["tensions"]), "ik_phi": [float(hint["phi"])],
                "ik_magnet_direction": np.asarray(hint["magnet_direction"], float),
-               "ik_magnet_position": stages[0] / L, "ik_insertion": [float(hint["insertion"]) / L],
+               "ik_magnet_position": np.asarray(magnet_position, float) / L,
+               "ik_insertion": [float(hint["insertion"]) / L],
                "ik_lambda": np.concatenate([rep_f.lam_g[:n_c], rep_f.lam_g[fm.eq_rows]])}
+    return values
+
+
+def _magnet_homotopy(problem: Problem, goal, v, free: frozenset[str], hint: dict, stages, values: dict) -> dict:
+    """The stages of `_seeded_coupled`: at each magnet position of ``stages`` (farthest
+    first) the coupled IK with the magnet held (the first from ``values``, `_coupled_start`;
+    then warm from the stage before), and with the magnet free its release from there; the
+    first met release is returned, else the best attempt. The homotopy ends at a held solve
+    that does not converge (`SEED_STOP_AT_FAILED_HOLD`), and only the last stage's release
+    falls back to a cold-type continuation (`SEED_RELEASE_FALLBACK_LAST_ONLY`)."""
+    def at(pos):
+        return ikmod._hinted(problem, hint | {"magnet_position": list(pos)})
+
     rep, best = None, None
     for j, pos in enumerate(stages):
         held = at(pos)
@@ -283,11 +317,18 @@ def _seeded_coupled(problem: Problem, goal, v, free: frozenset[str], hint: dict)
         else:
             ikm, rep, inputs, p, _, sol = ikmod.solve_ik(held, goal, v, "coupled", free=free, from_rep=rep,
                                                          from_dir=v, hold_magnet=True)
+        last = j == len(stages) - 1
+        if SEED_STOP_AT_FAILED_HOLD and not ikmod.converged_point(rep) and not last:
+            if best is None:  # nothing judged yet: this stage's point is the attempt's result
+                out = ikmod.attempt_result(held, goal, v, "coupled", free, ikm, rep, inputs, p, sol) | {"_rep": rep}
+                best = out
+            break
         if "magnet-position" in free:  # released from this stage: the farthest met one is kept
+            fallback = None if last or not SEED_RELEASE_FALLBACK_LAST_ONLY else False
             ikm, rel, inputs, p, _, sol = ikmod.solve_ik(held, goal, v, "coupled", free=free, from_rep=rep,
-                                                         from_dir=v)
+                                                         from_dir=v, path_fallback=fallback)
             out = ikmod.attempt_result(held, goal, v, "coupled", free, ikm, rel, inputs, p, sol) | {"_rep": rel}
-        elif j == len(stages) - 1:
+        elif last:
             out = ikmod.attempt_result(held, goal, v, "coupled", free, ikm, rep, inputs, p, sol) | {"_rep": rep}
         else:
             continue

@@ -476,7 +476,7 @@ def magnet_starts(problem: Problem, goal, goal_dir, tube_tip) -> list[dict]:
 def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
              place_magnet: bool = False, warm: bool = False, start: int = 0, initial: dict | None = None,
              *, free=None, hint: dict | None = None, from_rep=None, from_dir=None, from_goal=None,
-             hold_magnet: bool = False, release=None):
+             hold_magnet: bool = False, release=None, path_fallback: bool | None = None):
     """Solve the IK NLP; returns (ik model, report, inputs dict, parameters, nodes, solution).
 
     `warm` starts from the last solution of the same structure; otherwise, or when that
@@ -485,7 +485,8 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
     tensions, phi, insertion, magnet_position, magnet_direction) through a forward solve.
     `from_rep` (a `SolveReport` of the same structure, e.g. a neighbouring direction's)
     is a warm start, walked from its goal direction `from_dir` to `goal_dir` and, with
-    ``from_goal`` (m), from its goal to ``goal`` (`_direction_path`). ``free`` is the
+    ``from_goal`` (m), from its goal to ``goal`` (`_direction_path`; ``path_fallback``: its
+    ``cold_fallback``). ``free`` is the
     set of free inputs (`parse_free`; ``place_magnet`` adds magnet-position); ``hold_magnet``
     keeps a placed magnet at ``problem.magnet.position`` (its bounds closed). ``release`` (the
     report of a held-magnet solve of the same structure and goal) starts the solve warm from
@@ -513,7 +514,7 @@ def solve_ik(problem: Problem, goal, goal_dir, model: str = "sequential",
         lbx[held] = ubx[held] = np.asarray(problem.magnet.position, float) / problem.tube.length
     rep = None
     if from_rep is not None:
-        rep = _direction_path(ikm, p, lbx, ubx, from_rep, from_dir, goal_dir, from_goal)
+        rep = _direction_path(ikm, p, lbx, ubx, from_rep, from_dir, goal_dir, from_goal, path_fallback)
     elif warm and ikm.last is not None:
         rep = ikm.nlp.solve(ikm.last.x, ikm.anchored(p, ikm.last.x), lbx, ubx, lam_g0=ikm.last.lam_g,
                             lam_x0=ikm.last.lam_x,
@@ -678,7 +679,7 @@ neither 19/95, 0/27, 0/205. A circle's outcome is chaotic in such changes (which
 starts land on a stable family, 2-16 s each, 90 % of a circle's time); the fallback stays."""
 
 
-def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir, from_goal=None):
+def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir, from_goal=None, cold_fallback=None):
     """Warm continuation from a neighbouring solution: the goal direction is turned from
     `from_dir` to `goal_dir` in steps of at most `PATH_STEP` (great-circle) and, with
     ``from_goal`` (that solution's goal, m), the goal moved on the straight line from it to the
@@ -688,7 +689,9 @@ def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir, from_goa
     A step that fails is halved (unless the goal and its direction stay put), at most
     `PATH_HALVINGS` times (step-size control
     of a continuation: a family is followed in smaller steps where it bends), then redone by
-    `_continuation` (soft, then real objective scales) from the last point reached."""
+    `_continuation` (soft, then real objective scales) from the last point reached
+    (``cold_fallback``, default `PATH_COLD_FALLBACK`; False: the failed step's report is
+    returned)."""
     i = ikm.par.slice("ik_goal_direction").start
     ig = ikm.par.slice("ik_goal").start
     goal = np.array(p[ig:ig + 3], dtype=float)
@@ -722,7 +725,7 @@ def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir, from_goa
                 halvings += 1
                 step /= 2.0
                 continue
-            if not PATH_COLD_FALLBACK:
+            if not (PATH_COLD_FALLBACK if cold_fallback is None else cold_fallback):
                 return new
             new = _continuation(ikm, pk, lbx, ubx, rep.x)  # soft-then-stiff from the last point
             if not new.success:

@@ -623,11 +623,12 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
     from .document import to_document
 
     doc = to_document(problem)
-    seed_fp = {}  # the coupled circles' seed order (the sequential tasks do not depend on it)
+    seed_fp = {}  # the coupled circles' seeded search (the sequential tasks do not depend on it)
     if model == "coupled":
-        from .dexterity_search import SEED_STRIDE
+        from . import dexterity_search as ds
 
-        seed_fp = {"seed_stride": SEED_STRIDE}
+        seed_fp = {"seed_stride": ds.SEED_STRIDE, "seed_stop_at_failed_hold": ds.SEED_STOP_AT_FAILED_HOLD,
+                   "seed_release_fallback_last_only": ds.SEED_RELEASE_FALLBACK_LAST_ONLY}
     by_place = {}  # (depth index, r index, plane) -> (key, fingerprint, args, depth, r, plane)
     chained = r_continuation and model in MECH_MODELS
     pred = chain_predecessors(problem, r_values) if chained else [None] * len(r_values)

@@ -242,6 +242,74 @@ def test_a_failed_step_whose_goal_stays_put_is_not_halved(monkeypatch):
     assert rep.success and len(stub.steps) == 1 and len(fallbacks) == 1
 
 
+def test_a_path_without_cold_fallback_returns_its_failed_step(monkeypatch):
+    """``cold_fallback=False`` (the far releases of `dexterity_search._magnet_homotopy`): a
+    step that fails at the smallest step ends the path with that failed report; the
+    cold-type continuation is not run."""
+    a, b = ds.direction_of("front", 0.0), ds.direction_of("front", math.radians(15.0))
+    start = _StubPath(0).nlp.solve(a, np.concatenate([[0, 0, 0], a]), 0, 0)
+    monkeypatch.setattr(ikmod, "_continuation", lambda *a, **k: pytest.fail("cold fallback ran"))
+    rep = ikmod._direction_path(_StubPath(math.radians(1.0)), np.concatenate([[0.025, 0.0, 0.11], b]), None, None,
+                                start, a, b, cold_fallback=False)
+    assert not rep.success and np.allclose(rep.x, a)
+
+
+def _homotopy_stubs(monkeypatch, held_ok, release_met):
+    """`ik.solve_ik` and `ik.attempt_result` stand-ins for `dexterity_search._magnet_homotopy`:
+    stage j's held solve converges when ``held_ok[j]``, its release is met when
+    ``release_met[j]``; returns the list of calls (kind, stage, path_fallback)."""
+    from types import SimpleNamespace
+
+    calls = []
+
+    def solve_ik(problem, goal, v, model, free=None, initial=None, from_rep=None, from_dir=None,
+                 hold_magnet=False, path_fallback=None):
+        j = sum(c[0] == "held" for c in calls) - (0 if hold_magnet else 1)
+        calls.append(("held" if hold_magnet else "release", j, path_fallback))
+        ok = held_ok[j] if hold_magnet else True
+        rep = SimpleNamespace(success=ok, status="Solve_Succeeded" if ok else "Maximum_Iterations_Exceeded",
+                              max_violation=0.0 if ok else 1.0, stage=j, held=hold_magnet)
+        return None, rep, {}, None, None, {}
+
+    def attempt_result(held, goal, v, model, free, ikm, rep, inputs, p, sol):
+        met = not rep.held and release_met[rep.stage]
+        return {"status": "solved" if met else "unreachable", "position_error": 1e-3 / (1 + rep.stage),
+                "direction_error": 0.0, "stable": True, "forward": {"status": "solved", "stable": True},
+                "stage": rep.stage, "held": rep.held}
+
+    monkeypatch.setattr(ikmod, "solve_ik", solve_ik)
+    monkeypatch.setattr(ikmod, "attempt_result", attempt_result)
+    monkeypatch.setattr(ikmod, "_hinted", lambda problem, hint: problem)
+    return calls
+
+
+def test_the_magnet_homotopy_ends_at_a_failed_held_stage(monkeypatch):
+    """`_magnet_homotopy` (the stages of a seeded coupled attempt): every release but the
+    last is warm only (``path_fallback=False``), the last keeps the cold-type fallback; a held
+    solve that does not converge ends the homotopy with the best release so far; a met
+    release ends it; with the two rules off every stage runs, each release with the fallback."""
+    p, goal, v, free = None, np.zeros(3), np.array([0.0, 0.0, 1.0]), frozenset({"magnet-position"})
+    stages = [np.array([0.0, 0.0, z]) for z in (0.3, 0.2, 0.1, 0.05)]
+    calls = _homotopy_stubs(monkeypatch, [True, True, False, True], [False] * 4)
+    out = ds._magnet_homotopy(p, goal, v, free, {}, stages, {})
+    assert calls == [("held", 0, None), ("release", 0, False), ("held", 1, None), ("release", 1, False),
+                     ("held", 2, None)]
+    assert out["stage"] == 1 and not out["held"]  # the nearer of the two judged releases
+    calls = _homotopy_stubs(monkeypatch, [True] * 4, [False, False, False, True])
+    out = ds._magnet_homotopy(p, goal, v, free, {}, stages, {})
+    assert [c[2] for c in calls if c[0] == "release"] == [False, False, False, None]
+    assert out["status"] == "solved" and out["stage"] == 3
+    calls = _homotopy_stubs(monkeypatch, [False] * 4, [False] * 4)  # the first held stage fails: judged
+    out = ds._magnet_homotopy(p, goal, v, free, {}, stages, {})
+    assert calls == [("held", 0, None)] and out["held"] and out["stage"] == 0
+    monkeypatch.setattr(ds, "SEED_STOP_AT_FAILED_HOLD", False)
+    monkeypatch.setattr(ds, "SEED_RELEASE_FALLBACK_LAST_ONLY", False)
+    calls = _homotopy_stubs(monkeypatch, [True, True, False, True], [False] * 4)
+    ds._magnet_homotopy(p, goal, v, free, {}, stages, {})
+    assert [c[:2] for c in calls] == [(k, j) for j in range(4) for k in ("held", "release")]
+    assert all(c[2] is None for c in calls)
+
+
 class _StubStages:
     """A stand-in IK model for `ik._continuation` that records each stage's objective scales
     and iteration limit; the soft stage converges when ``soft_ok``."""
