@@ -221,9 +221,11 @@ SEED_PULL = (4.0, 3.0, 2.2, 1.6, 1.25, 1.0)
 ik.magnet_max_distance) of the stages of `_seeded_coupled`, farthest first."""
 
 
-SEED_STOP_AT_FAILED_HOLD = True
-"""`_seeded_coupled` ends its homotopy at the first stage whose held-magnet solve does not
-converge (`ik.converged_point`): the next stage would start warm from that point."""
+SEED_FAILED_HOLD = "skip"
+"""What `_seeded_coupled` does at a stage whose held-magnet solve does not converge
+(`ik.converged_point`): "stop" ends the homotopy there; "skip" goes on to the next stage from
+the last held solve that converged (no release at the failed one; with none, it stops);
+"continue" (the code before 2026-12-21) releases there and starts the next stage from it."""
 SEED_RELEASE_FALLBACK_LAST_ONLY = True
 """`_seeded_coupled` releases the magnet warm only (no cold-type continuation after a failed
 warm release, `ik._direction_path`'s ``cold_fallback``) at every stage but the last."""
@@ -249,14 +251,15 @@ def _seeded_coupled(problem: Problem, goal, v, free: frozenset[str], hint: dict)
     attempt (`ik.attempt_result`). Every stage's IK point meets the goal as well as it can (a
     least-squares objective), so a stage need not.
 
-    A held solve that does not converge ends the homotopy (the next stage would start warm
-    from its point), and a failed warm release is redone by the cold-type continuation only
-    at the last stage (`_magnet_homotopy`). Instrumented on the coupled front circle at
-    (25, 0, 110) mm (2026-12-21): the five seeded attempts took 22-86 s of CPU each, most of
-    it in releases at far stages that ended in the continuation's soft stage (150 iterations,
-    7-9 s each) and in held solves continued from a failed stage; the met releases were warm
-    ones at a nearer stage (0.2-2 s). With both rules 5.5-16 s each, the circle 72 s of CPU
-    against 210 s, 24/24 both.
+    A held solve that does not converge is not released and the next stage starts from the
+    last held solve that did, and a failed warm release is redone by the cold-type
+    continuation only at the last stage (`_magnet_homotopy`). Instrumented on the coupled
+    front circle at (25, 0, 110) mm (2026-12-21, CPU time): the five seeded attempts took
+    21-86 s each, most of it in releases at far stages that ended in the continuation's soft
+    stage (150 iterations, 7-9 s each) and in held solves continued from a failed one; the
+    met releases were warm ones at a nearer stage (0.2-2 s). With both rules 5.7-14 s each,
+    the circle 67 s against 210 s, 24/24 both; the side circle 345 s, 18/24 (the code before:
+    18/24 in 807 s and 20/24 in 1297 s of wall time in two runs, 2026-12-21).
     """
     goal = np.asarray(goal, float)
     ik = problem.ik
@@ -302,23 +305,29 @@ def _magnet_homotopy(problem: Problem, goal, v, free: frozenset[str], hint: dict
     """The stages of `_seeded_coupled`: at each magnet position of ``stages`` (farthest
     first) the coupled IK with the magnet held (the first from ``values``, `_coupled_start`;
     then warm from the stage before), and with the magnet free its release from there; the
-    first met release is returned, else the best attempt. The homotopy ends at a held solve
-    that does not converge (`SEED_STOP_AT_FAILED_HOLD`), and only the last stage's release
-    falls back to a cold-type continuation (`SEED_RELEASE_FALLBACK_LAST_ONLY`)."""
+    first met release is returned, else the best attempt. A held solve that does not converge
+    is not released, and the next stage starts from the last one that did (`SEED_FAILED_HOLD`);
+    only the last stage's release falls back to a cold-type continuation
+    (`SEED_RELEASE_FALLBACK_LAST_ONLY`)."""
     def at(pos):
         return ikmod._hinted(problem, hint | {"magnet_position": list(pos)})
 
-    rep, best = None, None
+    rep, best, good = None, None, None  # good: the last held solve that converged
     for j, pos in enumerate(stages):
         held = at(pos)
-        if rep is None:
+        start = good if SEED_FAILED_HOLD == "skip" else rep
+        if start is None:
             ikm, rep, inputs, p, _, sol = ikmod.solve_ik(held, goal, v, "coupled", free=free, initial=values,
                                                          hold_magnet=True)
         else:
-            ikm, rep, inputs, p, _, sol = ikmod.solve_ik(held, goal, v, "coupled", free=free, from_rep=rep,
+            ikm, rep, inputs, p, _, sol = ikmod.solve_ik(held, goal, v, "coupled", free=free, from_rep=start,
                                                          from_dir=v, hold_magnet=True)
         last = j == len(stages) - 1
-        if SEED_STOP_AT_FAILED_HOLD and not ikmod.converged_point(rep) and not last:
+        if ikmod.converged_point(rep):
+            good = rep
+        elif SEED_FAILED_HOLD != "continue" and not last:
+            if SEED_FAILED_HOLD == "skip" and good is not None:
+                continue
             if best is None:  # nothing judged yet: this stage's point is the attempt's result
                 out = ikmod.attempt_result(held, goal, v, "coupled", free, ikm, rep, inputs, p, sol) | {"_rep": rep}
                 best = out

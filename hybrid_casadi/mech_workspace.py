@@ -627,7 +627,7 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
     if model == "coupled":
         from . import dexterity_search as ds
 
-        seed_fp = {"seed_stride": ds.SEED_STRIDE, "seed_stop_at_failed_hold": ds.SEED_STOP_AT_FAILED_HOLD,
+        seed_fp = {"seed_stride": ds.SEED_STRIDE, "seed_failed_hold": ds.SEED_FAILED_HOLD,
                    "seed_release_fallback_last_only": ds.SEED_RELEASE_FALLBACK_LAST_ONLY}
     by_place = {}  # (depth index, r index, plane) -> (key, fingerprint, args, depth, r, plane)
     chained = r_continuation and model in MECH_MODELS

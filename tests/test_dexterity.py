@@ -257,7 +257,8 @@ def test_a_path_without_cold_fallback_returns_its_failed_step(monkeypatch):
 def _homotopy_stubs(monkeypatch, held_ok, release_met):
     """`ik.solve_ik` and `ik.attempt_result` stand-ins for `dexterity_search._magnet_homotopy`:
     stage j's held solve converges when ``held_ok[j]``, its release is met when
-    ``release_met[j]``; returns the list of calls (kind, stage, path_fallback)."""
+    ``release_met[j]``; returns the list of calls (kind, stage, path_fallback, the stage of
+    the warm start's report or None)."""
     from types import SimpleNamespace
 
     calls = []
@@ -265,7 +266,8 @@ def _homotopy_stubs(monkeypatch, held_ok, release_met):
     def solve_ik(problem, goal, v, model, free=None, initial=None, from_rep=None, from_dir=None,
                  hold_magnet=False, path_fallback=None):
         j = sum(c[0] == "held" for c in calls) - (0 if hold_magnet else 1)
-        calls.append(("held" if hold_magnet else "release", j, path_fallback))
+        calls.append(("held" if hold_magnet else "release", j, path_fallback,
+                      None if from_rep is None else from_rep.stage))
         ok = held_ok[j] if hold_magnet else True
         rep = SimpleNamespace(success=ok, status="Solve_Succeeded" if ok else "Maximum_Iterations_Exceeded",
                               max_violation=0.0 if ok else 1.0, stage=j, held=hold_magnet)
@@ -283,31 +285,47 @@ def _homotopy_stubs(monkeypatch, held_ok, release_met):
     return calls
 
 
-def test_the_magnet_homotopy_ends_at_a_failed_held_stage(monkeypatch):
-    """`_magnet_homotopy` (the stages of a seeded coupled attempt): every release but the
-    last is warm only (``path_fallback=False``), the last keeps the cold-type fallback; a held
-    solve that does not converge ends the homotopy with the best release so far; a met
-    release ends it; with the two rules off every stage runs, each release with the fallback."""
+@pytest.mark.parametrize("mode", ["skip", "stop", "continue"])
+def test_the_magnet_homotopy_at_a_failed_held_stage(monkeypatch, mode):
+    """`_magnet_homotopy` (the stages of a seeded coupled attempt), stage 2 of 4 failing with
+    the magnet held: "skip" (the default) releases nowhere there and starts stage 3 from stage
+    1's held solve; "stop" ends with the best release so far; "continue" (the code before)
+    releases at every stage, each from the one before. Every release but the last is warm
+    only (``path_fallback=False``), the last keeps the cold-type fallback; a met release ends
+    the homotopy; a first stage that fails is the attempt's result (skip, stop)."""
+    monkeypatch.setattr(ds, "SEED_FAILED_HOLD", mode)
     p, goal, v, free = None, np.zeros(3), np.array([0.0, 0.0, 1.0]), frozenset({"magnet-position"})
     stages = [np.array([0.0, 0.0, z]) for z in (0.3, 0.2, 0.1, 0.05)]
     calls = _homotopy_stubs(monkeypatch, [True, True, False, True], [False] * 4)
     out = ds._magnet_homotopy(p, goal, v, free, {}, stages, {})
-    assert calls == [("held", 0, None), ("release", 0, False), ("held", 1, None), ("release", 1, False),
-                     ("held", 2, None)]
-    assert out["stage"] == 1 and not out["held"]  # the nearer of the two judged releases
-    calls = _homotopy_stubs(monkeypatch, [True] * 4, [False, False, False, True])
+    head = [("held", 0, None, None), ("release", 0, False, 0), ("held", 1, None, 0), ("release", 1, False, 1),
+            ("held", 2, None, 1)]
+    if mode == "skip":
+        assert calls == head + [("held", 3, None, 1), ("release", 3, None, 3)]
+        assert out["stage"] == 3
+    elif mode == "stop":
+        assert calls == head and out["stage"] == 1 and not out["held"]  # the nearer judged release
+    else:
+        assert calls == head + [("release", 2, False, 2), ("held", 3, None, 2), ("release", 3, None, 3)]
+    calls = _homotopy_stubs(monkeypatch, [True] * 4, [False, False, True, True])
     out = ds._magnet_homotopy(p, goal, v, free, {}, stages, {})
-    assert [c[2] for c in calls if c[0] == "release"] == [False, False, False, None]
-    assert out["status"] == "solved" and out["stage"] == 3
-    calls = _homotopy_stubs(monkeypatch, [False] * 4, [False] * 4)  # the first held stage fails: judged
+    assert [c[2] for c in calls if c[0] == "release"] == [False, False, False]
+    assert out["status"] == "solved" and out["stage"] == 2
+    calls = _homotopy_stubs(monkeypatch, [False] * 4, [False] * 4)
     out = ds._magnet_homotopy(p, goal, v, free, {}, stages, {})
-    assert calls == [("held", 0, None)] and out["held"] and out["stage"] == 0
-    monkeypatch.setattr(ds, "SEED_STOP_AT_FAILED_HOLD", False)
+    if mode != "continue":
+        assert calls == [("held", 0, None, None)] and out["held"] and out["stage"] == 0
+    else:
+        assert len(calls) == 8
+
+
+def test_far_releases_keep_the_fallback_when_asked(monkeypatch):
+    """`SEED_RELEASE_FALLBACK_LAST_ONLY` off: every release keeps the cold-type fallback."""
     monkeypatch.setattr(ds, "SEED_RELEASE_FALLBACK_LAST_ONLY", False)
-    calls = _homotopy_stubs(monkeypatch, [True, True, False, True], [False] * 4)
-    ds._magnet_homotopy(p, goal, v, free, {}, stages, {})
-    assert [c[:2] for c in calls] == [(k, j) for j in range(4) for k in ("held", "release")]
-    assert all(c[2] is None for c in calls)
+    stages = [np.array([0.0, 0.0, z]) for z in (0.3, 0.2, 0.1)]
+    calls = _homotopy_stubs(monkeypatch, [True] * 3, [False] * 3)
+    ds._magnet_homotopy(None, np.zeros(3), np.array([0.0, 0.0, 1.0]), frozenset({"magnet-position"}), {}, stages, {})
+    assert [c[2] for c in calls if c[0] == "release"] == [None, None, None]
 
 
 class _StubStages:
