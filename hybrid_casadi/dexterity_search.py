@@ -309,6 +309,9 @@ def _magnet_homotopy(problem: Problem, goal, v, free: frozenset[str], hint: dict
     is not released, and the next stage starts from the last one that did (`SEED_FAILED_HOLD`);
     only the last stage's release falls back to a cold-type continuation
     (`SEED_RELEASE_FALLBACK_LAST_ONLY`)."""
+    if SEED_FAILED_HOLD not in ("skip", "stop", "continue"):
+        raise ValueError(f"SEED_FAILED_HOLD: {SEED_FAILED_HOLD!r}: expected 'skip', 'stop' or 'continue'")
+
     def at(pos):
         return ikmod._hinted(problem, hint | {"magnet_position": list(pos)})
 

@@ -319,6 +319,12 @@ def test_the_magnet_homotopy_at_a_failed_held_stage(monkeypatch, mode):
         assert len(calls) == 8
 
 
+def test_an_unknown_failed_hold_mode_is_refused(monkeypatch):
+    monkeypatch.setattr(ds, "SEED_FAILED_HOLD", "skipp")
+    with pytest.raises(ValueError, match="SEED_FAILED_HOLD"):
+        ds._magnet_homotopy(None, np.zeros(3), np.array([0.0, 0.0, 1.0]), frozenset(), {}, [np.zeros(3)], {})
+
+
 def test_far_releases_keep_the_fallback_when_asked(monkeypatch):
     """`SEED_RELEASE_FALLBACK_LAST_ONLY` off: every release keeps the cold-type fallback."""
     monkeypatch.setattr(ds, "SEED_RELEASE_FALLBACK_LAST_ONLY", False)
