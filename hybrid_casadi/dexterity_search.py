@@ -225,7 +225,8 @@ SEED_FAILED_HOLD = "skip"
 """What `_seeded_coupled` does at a stage whose held-magnet solve does not converge
 (`ik.converged_point`): "stop" ends the homotopy there; "skip" goes on to the next stage from
 the last held solve that converged (no release at the failed one; with none, it stops);
-"continue" (the code before 2026-12-21) releases there and starts the next stage from it."""
+"continue" (the code before 2026-12-21) releases there and starts the next stage from it.
+The last stage is released whatever its held solve did (as before: the attempt's last chance)."""
 SEED_RELEASE_FALLBACK_LAST_ONLY = True
 """`_seeded_coupled` releases the magnet warm only (no cold-type continuation after a failed
 warm release, `ik._direction_path`'s ``cold_fallback``) at every stage but the last."""
@@ -306,7 +307,8 @@ def _magnet_homotopy(problem: Problem, goal, v, free: frozenset[str], hint: dict
     first) the coupled IK with the magnet held (the first from ``values``, `_coupled_start`;
     then warm from the stage before), and with the magnet free its release from there; the
     first met release is returned, else the best attempt. A held solve that does not converge
-    is not released, and the next stage starts from the last one that did (`SEED_FAILED_HOLD`);
+    is not released (but at the last stage), and the next stage starts from the last one that
+    did (`SEED_FAILED_HOLD`);
     only the last stage's release falls back to a cold-type continuation
     (`SEED_RELEASE_FALLBACK_LAST_ONLY`)."""
     if SEED_FAILED_HOLD not in ("skip", "stop", "continue"):
