@@ -11,8 +11,10 @@ Per model (sequential, coupled):
 * circle (``--circle K``): the circle search of hybrid_casadi/dexterity_search.py
   (`solve_circle`: continuation both ways, ranked cold starts, mirror images) on
   problems/dexterity.toml (exact field, every input free, 10 intervals) at the target
-  (25, 0, 110) mm, front plane: the warm IK solves (continuation from a neighbour) and the
-  cold ones timed apart, the circle's wall time and met count; run twice from cleared
+  (25, 0, 110) mm, front plane: the warm IK solves (continuation from a neighbour), the
+  seeded coupled homotopy's stages (held and released magnet, from the sequential circle's
+  entry) and the cold ones timed apart, per model (a coupled circle solves its sequential
+  seed circle first), the circle's wall time and met count; run twice from cleared
   caches, the warm steps with the exact Hessian (the baseline) and with the lean one
   (`ik.LEAN_WARM_HESSIAN`), and the ratio of the warm medians.
 
@@ -24,6 +26,7 @@ from __future__ import annotations
 import argparse
 import math
 import statistics
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -137,9 +140,10 @@ def bench_circle(model: str, K: int, field: str = "exact", nodes: int = 10) -> N
 def _circle_run(model: str, K: int, field: str, nodes: int) -> float | None:
     """The circle search itself (`dexterity_search.solve_circle`, the unit of a dexterity run
     and of a workspace task) at (25, 0, 110) mm, front plane, every input free: each IK NLP
-    solve timed by kind, warm (a continuation from a neighbour's solution, `solve_ik` with
-    ``from_rep``) or cold (from a start), and the circle's wall time and met count. Returns the
-    warm solves' median (s)."""
+    solve timed by model and kind: warm (a continuation step from a neighbour's solution,
+    `solve_ik` with ``from_rep``), seeded (a stage of the coupled homotopy from the sequential
+    circle's entry, `dexterity_search._seeded_coupled`, warm or not) or cold (from a start);
+    and the circle's wall time and met count. Returns the median of ``model``'s warm steps (s)."""
     from hybrid_casadi import dexterity_search as ds
     from hybrid_casadi import ik as ikmod
 
@@ -147,16 +151,21 @@ def _circle_run(model: str, K: int, field: str, nodes: int) -> float | None:
                            [f'magnet.field="{field}"', f"solver.nodes={nodes}"])
     free = "tension,rotation,magnet-direction,magnet-position,insertion,extension"
     goal = [0.025, 0.0, 0.110]
-    times: dict[str, list[float]] = {"warm": [], "cold": []}
-    ok = {"warm": 0, "cold": 0}
+    times: dict[tuple[str, str], list[float]] = {}
+    ok: dict[tuple[str, str], int] = {}
     real = ikmod.solve_ik
 
     def timed(*a, **k):
         t0 = time.perf_counter()
         out = real(*a, **k)
-        kind = "warm" if k.get("from_rep") is not None else "cold"
-        times[kind].append(time.perf_counter() - t0)
-        ok[kind] += bool(ikmod.converged_point(out[1]))  # IPOPT's success, or a feasible point it could not improve
+        frame, seeded = sys._getframe(1), False
+        while frame is not None and not seeded:
+            seeded = frame.f_code.co_name == "_seeded_coupled"
+            frame = frame.f_back
+        kind = "seeded" if seeded else "warm" if k.get("from_rep") is not None else "cold"
+        key = (a[3] if len(a) > 3 else k.get("model", "sequential"), kind)
+        times.setdefault(key, []).append(time.perf_counter() - t0)
+        ok[key] = ok.get(key, 0) + bool(ikmod.converged_point(out[1]))  # IPOPT's success, or a feasible point
         return out
 
     ikmod.solve_ik = timed
@@ -169,16 +178,17 @@ def _circle_run(model: str, K: int, field: str, nodes: int) -> float | None:
     met = sum(e["status"] == "solved" for e in entries)
     print(f"{model}, {field} field, {nodes} intervals: circle of {K} front-view directions at {goal} m")
     print(f"  met {met}/{K} in {wall:.1f} s wall ({K / wall:.2f} directions/s, NLP builds included)")
-    for kind in ("warm", "cold"):
-        t = times[kind]
-        if t:
-            print(f"  {kind} IK solves: {len(t)} ({ok[kind]} converged), median {1e3 * statistics.median(t):.0f} ms, "
-                  f"total {sum(t):.1f} s -> {len(t) / sum(t):.1f} per s")
-    if not times["warm"]:
+    for key in sorted(times, key=lambda m_k: (m_k[0] != model, ("warm", "seeded", "cold").index(m_k[1]))):
+        t = times[key]
+        print(f"  {key[0]} {key[1]} IK solves: {len(t)} ({ok[key]} converged), median "
+              f"{1e3 * statistics.median(t):.0f} ms, total {sum(t):.1f} s -> {len(t) / sum(t):.1f} per s")
+    warm = times.get((model, "warm"))
+    if not warm:
         return None
-    rate = len(times["warm"]) / sum(times["warm"])
-    print(f"  goal >= 20 warm IK solves/s: {'met' if rate >= 20 else 'NOT met'} ({rate:.1f})")
-    return statistics.median(times["warm"])
+    rate = len(warm) / sum(warm)
+    print(f"  goal >= 20 warm IK solves/s ({model} continuation steps): {'met' if rate >= 20 else 'NOT met'} "
+          f"({rate:.1f})")
+    return statistics.median(warm)
 
 
 def main(argv=None):
