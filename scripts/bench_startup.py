@@ -14,7 +14,10 @@ the bare import's median in the same run (issue 10's target: 1.5x). Rows:
   process before anything is built;
 * ``forward``: ``python -m hybrid_casadi forward PROBLEM`` (the default, sequential model);
 * ``forward-coupled``: the same with ``--model coupled``;
-* ``closed-form``: the same with ``--model closed-form`` (no NLP).
+* ``closed-form``: the same with ``--model closed-form`` (no NLP);
+* ``ik-place-magnet``: ``python -m hybrid_casadi ik PROBLEM --model sequential --place-magnet``
+  with the exact field, for a reachable goal (`ik_goal`: the forward solve at 3 N with the
+  magnet at (30, 20, 200) mm; the IK starts the magnet from the file's position).
 
 Bytecode: the runs use a temporary ``PYTHONPYCACHEPREFIX`` with writing allowed (a first
 run fills it), so the package's modules load from .pyc as in an installed package even when
@@ -35,16 +38,31 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = ("bare", "import", "scipy", "forward", "forward-coupled", "closed-form")
+CASES = ("bare", "import", "scipy", "forward", "forward-coupled", "closed-form", "ik-place-magnet")
+EXACT = 'magnet.field="exact"'
 
 
-def command(case: str, problem: str) -> list[str]:
+def ik_goal(problem: str) -> tuple[list[float], list[float]]:
+    """A reachable goal for the ``ik-place-magnet`` row: the sequential forward solve at 3 N
+    with the magnet at (30, 20, 200) mm, exact field (tip, m; tip direction)."""
+    import hybrid_casadi as hc
+
+    p = hc.load_problem(problem, [EXACT, "tube.tendons.0.tension=3.0", "magnet.position=[0.03,0.02,0.2]"])
+    r = hc.forward(p, model="sequential")
+    return [float(x) for x in r.tip], [float(x) for x in r.tip_direction]
+
+
+def command(case: str, problem: str, goal=None) -> list[str]:
     if case == "bare":
         return [sys.executable, "-c", "import casadi, numpy"]
     if case == "import":
         return [sys.executable, "-c", "import hybrid_casadi"]
     if case == "scipy":
         return [sys.executable, "-c", "import casadi, numpy, scipy.sparse, scipy.linalg, scipy.sparse.linalg"]
+    if case == "ik-place-magnet":
+        tip, direction = goal
+        return [sys.executable, "-m", "hybrid_casadi", "ik", problem, "--model", "sequential", "--set", EXACT,
+                "--place-magnet", "--goal", *map(repr, tip), "--direction", *map(repr, direction)]
     extra = {"forward-coupled": ["--model", "coupled"], "closed-form": ["--model", "closed-form"]}.get(case, [])
     return [sys.executable, "-m", "hybrid_casadi", "forward", problem, *extra]
 
@@ -72,12 +90,13 @@ def main(argv=None) -> int:
         env = dict(os.environ)
         env.pop("PYTHONDONTWRITEBYTECODE", None)
         env["PYTHONPYCACHEPREFIX"] = str(tmp / "pyc")
+        goal = ik_goal(args.problem) if "ik-place-magnet" in args.cases else None
         for case in args.cases:  # fill the bytecode once
-            timed(command(case, args.problem), env)
+            timed(command(case, args.problem, goal), env)
         results: dict[str, list[float]] = {c: [] for c in args.cases}
         for _ in range(args.repeat):  # interleaved, so a change in the machine's load hits every row
             for case in args.cases:
-                results[case].append(timed(command(case, args.problem), env))
+                results[case].append(timed(command(case, args.problem, goal), env))
         base = statistics.median(results["bare"]) if "bare" in results else float("nan")
         print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}, {args.repeat} runs each; "
               f"problem {args.problem}")
