@@ -88,6 +88,7 @@ def main() -> None:
         print(f"r {1e3 * r:.1f} mm {args.plane}: {line}", flush=True)
         out.write_text(json.dumps(report, indent=1, default=lambda o: np.asarray(o).tolist()) + "\n")
 
+
 def _is_dexterity(run: Path) -> bool:
     return run.suffix == ".json" or (run / "dexterity.json").is_file()
 
