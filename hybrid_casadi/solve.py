@@ -69,6 +69,12 @@ class SolveReport:
 
 
 def ipopt_options(tol: float = 1e-10, max_iter: int = 500, print_level: int = 0, extra=None) -> dict:
+    """IPOPT's options for every NLP of the package (CasADi `nlpsol` option names).
+
+    ``show_eval_warnings`` follows the print level: IPOPT recovers from a NaN at a trial point
+    by cutting the step, and CasADi's warning for each such evaluation would otherwise fill
+    a long run's stderr; with a raised print level (``-v``, ``solver.print_level``) they show.
+    """
     opts = {
         "ipopt.tol": tol,
         "ipopt.acceptable_tol": max(1e3 * tol, 1e-8),
@@ -80,6 +86,7 @@ def ipopt_options(tol: float = 1e-10, max_iter: int = 500, print_level: int = 0,
         "ipopt.mu_strategy": "adaptive",
         "print_time": False,
         "error_on_fail": False,
+        "show_eval_warnings": print_level > 0,
     }
     if extra:
         opts.update(extra)
@@ -197,6 +204,7 @@ class CompiledNLP:
             options = self._kind_options(kind, max_iter)
             if level is not None:
                 options["ipopt.print_level"] = level
+                options["show_eval_warnings"] = level > 0
             name = ("solver" if kind == "cold" else f"solver_{kind}") + ("" if max_iter is None else f"_{max_iter}")
             self._built[key] = ca.nlpsol(name if level is None else f"{name}_{level}", "ipopt", self._nlp, options)
             self.build_seconds += time.perf_counter() - t0

@@ -120,3 +120,21 @@ def test_a_solve_with_its_own_iteration_limit_stops_there_and_shares_the_derivat
     # a warm solve with its own limit: the multipliers start it, the limit is the one given
     w = nlp.solve(start, [], lam_g0=ref.lam_g, capped=False, max_iter=1)
     assert w.iterations <= 1 and not w.success
+
+
+def test_a_nan_during_a_solve_prints_nothing_at_print_level_0(capfd):
+    """IPOPT recovers from a NaN in a trial point by cutting the step; CasADi's "NaN detected"
+    warning for it would otherwise fill a long run's stderr (one line per evaluation). Raised
+    print levels (-v, solver.print_level) keep it."""
+    import casadi as ca
+
+    x = ca.SX.sym("x", 1)
+    p = ca.SX.sym("p", 0)
+    f = ca.sqrt(x[0]) - x[0]  # NaN for x < 0: the start and the first trial points
+    quiet = solve.CompiledNLP(x, p, f, ca.SX(0, 1), np.zeros(0), np.zeros(0), solve.ipopt_options(1e-10, 50))
+    quiet.solve(np.array([-1.0]), np.zeros(0))
+    assert "NaN detected" not in capfd.readouterr().err
+    with solve.ipopt_print_level(1):  # as -v does
+        quiet.solve(np.array([-1.0]), np.zeros(0))
+    seen = capfd.readouterr()
+    assert "NaN detected" in seen.out + seen.err
