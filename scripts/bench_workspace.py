@@ -60,19 +60,26 @@ def _ceiling_task(problem_path: str, nodes: int) -> float:
 
 
 def parallel_ceiling(problem_path: str, nodes: int) -> dict:
-    """The same task alone, then in two processes at once (fresh processes, spawned, so each
-    builds its NLPs as a worker does): times (s) and 2 x alone / pair, the largest speed-up 2
-    workers can have on this machine."""
+    """The same task alone, then in two processes at once, then alone again (fresh processes,
+    spawned, so each builds its NLPs as a worker does): times (s) and 2 x alone / pair, the
+    largest speed-up 2 workers can have on this machine, with "alone" the faster of the two
+    single runs (the first run of a session can pay for cold caches: on 2026-12-21 the first
+    alone run took 7.9 s and the pair 6.6 s each)."""
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
-    with ctx.Pool(1) as pool:
-        alone = pool.apply(_ceiling_task, (problem_path, nodes))
+
+    def alone_once() -> float:
+        with ctx.Pool(1) as pool:
+            return pool.apply(_ceiling_task, (problem_path, nodes))
+
+    first = alone_once()
     t0 = time.perf_counter()
     with ctx.Pool(2) as pool:
         each = pool.starmap(_ceiling_task, [(problem_path, nodes)] * 2)
     pair = time.perf_counter() - t0
-    return {"alone_seconds": alone, "pair_seconds": each, "pair_wall_seconds": pair,
+    alone = min(first, alone_once())
+    return {"alone_seconds": alone, "alone_first_seconds": first, "pair_seconds": each, "pair_wall_seconds": pair,
             "ceiling_speedup": 2 * alone / max(each), "slowdown_each": max(each) / alone}
 
 
@@ -119,7 +126,8 @@ def main() -> None:
     ceiling = None
     if not args.no_ceiling:
         ceiling = parallel_ceiling(args.problem, args.nodes)
-        print(f"machine ceiling: one task alone {ceiling['alone_seconds']:.1f} s, two at once "
+        print(f"machine ceiling: one task alone {ceiling['alone_seconds']:.1f} s (the faster of two runs; "
+              f"the first {ceiling['alone_first_seconds']:.1f} s), two at once "
               f"{max(ceiling['pair_seconds']):.1f} s each (x{ceiling['slowdown_each']:.2f}): 2 workers reach "
               f"at most {ceiling['ceiling_speedup']:.2f}x", flush=True)
     rows, met = [], {}
