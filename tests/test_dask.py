@@ -129,6 +129,18 @@ def test_geometric_circle_against_a_hand_built_reach():
 
 
 # ---------------------------------------------------------------------- same results
+def test_local_workers_keep_glibcs_own_memory_trimming(cluster):
+    """Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536 (memory back to the OS
+    early); on the IK's allocation-heavy solves that cost 10-14 % of a circle task's time (two
+    pairs of runs at once, 2026-12-21), so the local cluster's workers do without it (and keep
+    one BLAS thread each)."""
+    env = cluster.client.run(lambda: {k: os.environ.get(k) for k in ("MALLOC_TRIM_THRESHOLD_",
+                                                                   "OPENBLAS_NUM_THREADS")})
+    assert len(env) == 2
+    for worker_env in env.values():
+        assert worker_env == {"MALLOC_TRIM_THRESHOLD_": None, "OPENBLAS_NUM_THREADS": "1"}
+
+
 def test_workspace_on_cluster_matches_serial(cluster, tmp_path):
     """3 r x 8 directions x 2 planes (closed-form circles: exact, so 'identical' is exact)."""
     p = hc.load_problem(PAPER)

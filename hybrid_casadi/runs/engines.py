@@ -220,8 +220,11 @@ class DaskEngine(Engine):
             if scheduler == "local":
                 import logging
 
-                # the scheduler of a local cluster lives in this process and reads this now
-                with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+                # the scheduler of a local cluster lives in this process and reads this now; the
+                # nanny's MALLOC_TRIM_THRESHOLD_=65536 (memory back to the OS early) costs the IK's
+                # allocation-heavy solves 10-14 % of a task's time, so glibc keeps its own trimming
+                with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+                                      "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
                     self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1,
                                                 processes=True, host="127.0.0.1",
                                                 dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL)
