@@ -63,8 +63,10 @@ def parallel_ceiling(problem_path: str, nodes: int) -> dict:
     """The same task alone, then in two processes at once, then alone again (fresh processes,
     spawned, so each builds its NLPs as a worker does): times (s) and 2 x alone / pair, the
     largest speed-up 2 workers can have on this machine, with "alone" the faster of the two
-    single runs (the first run of a session can pay for cold caches: on 2026-12-21 the first
-    alone run took 7.9 s and the pair 6.6 s each)."""
+    single runs. On 2026-12-21 the pair was faster than a single run in both benchmark runs
+    (7.9 s alone against 6.6 s each; then 7.7 s alone, twice, against 7.1 s each): this
+    machine's speed drifts (docs/performance.md), so a reading above 2x is that drift, not a
+    ceiling."""
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
