@@ -80,17 +80,21 @@ def ipopt_options(tol: float = 1e-10, max_iter: int = 500, print_level: int = 0,
         "ipopt.acceptable_tol": max(1e3 * tol, 1e-8),
         "ipopt.constr_viol_tol": 1e-12,
         "ipopt.max_iter": max_iter,
-        "ipopt.print_level": print_level,
         "ipopt.sb": "yes",
         "ipopt.linear_solver": "mumps",
         "ipopt.mu_strategy": "adaptive",
         "print_time": False,
         "error_on_fail": False,
-        "show_eval_warnings": print_level > 0,
+        **print_level_options(print_level),
     }
     if extra:
         opts.update(extra)
     return opts
+
+
+def print_level_options(level: int) -> dict:
+    """IPOPT's print level and CasADi's evaluation warnings, which follow it (`ipopt_options`)."""
+    return {"ipopt.print_level": int(level), "show_eval_warnings": int(level) > 0}
 
 
 _PRINT_LEVEL = [0]
@@ -203,8 +207,7 @@ class CompiledNLP:
             t0 = time.perf_counter()
             options = self._kind_options(kind, max_iter)
             if level is not None:
-                options["ipopt.print_level"] = level
-                options["show_eval_warnings"] = level > 0
+                options.update(print_level_options(level))
             name = ("solver" if kind == "cold" else f"solver_{kind}") + ("" if max_iter is None else f"_{max_iter}")
             self._built[key] = ca.nlpsol(name if level is None else f"{name}_{level}", "ipopt", self._nlp, options)
             self.build_seconds += time.perf_counter() - t0

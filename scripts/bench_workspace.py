@@ -8,8 +8,8 @@ this process, then a LocalCluster of 1 worker and of 2 workers (processes, one t
 serial loop first drops this process's caches so that it builds them too). Reports wall
 time, IK solves per second, the speed-up against serial and the scaling efficiency
 (speed-up / workers), and where a parallel run loses against the ideal: the sum of the task
-times over workers x wall (utilisation), the longest task (a lower bound of the wall time
-whatever the number of workers) and the cluster start; and checks that every engine met the
+times (circles and fill tasks) over workers x wall (utilisation), the longest circle task (a
+lower bound of the wall time whatever the number of workers) and the cluster start; and checks that every engine met the
 same directions. The load average is recorded before and after.
 
 The machine's own ceiling is measured first (``--no-ceiling`` skips it): one IK circle task
@@ -22,7 +22,12 @@ most on this machine, and the Dask rows are also given against it.
     python scripts/bench_workspace.py [--model sequential] [--nodes 10] [--directions 24]
         [--r-values 0.0229 0.0548] [--depth 0.110] [--workers 1 2] [--no-serial]
         [--depths Z ...] [--planes front side] [--max-cold N] [--cold-directions N|all]
-        [--map] [--r-continuation] [--out out/bench_workspace.json]
+        [--map] [--r-continuation] [--rounds N] [--out out/bench_workspace.json]
+
+``--rounds N``: the engines run in turn N times (serial, 1 worker, 2 workers, serial, ...).
+This machine's speed drifts by up to 1.5x within minutes (docs/performance.md), so one engine
+after the other can read a drift as a speed-up or a loss; each round's own speed-ups are
+printed, and each engine's row is its fastest round.
 
 ``--map``: the whole map's 8 r values (`mech_workspace.default_r_values`); circles are chained
 in r (each starts from its neighbour's solutions) with ``--r-continuation``.
@@ -105,6 +110,9 @@ def main() -> None:
                     help="each circle started from its neighbour in r (mech_workspace.compute's r_continuation)")
     ap.add_argument("--out", default="out/bench_workspace.json")
     ap.add_argument("--no-ceiling", action="store_true", help="skip the machine's two-process ceiling")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="run the engines in turn this many times (serial, 1, 2 workers, serial, ...): "
+                         "each engine's fastest round is its row, and each round's own speed-ups are reported")
     args = ap.parse_args()
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
@@ -132,10 +140,11 @@ def main() -> None:
               f"the first {ceiling['alone_first_seconds']:.1f} s), two at once "
               f"{max(ceiling['pair_seconds']):.1f} s each (x{ceiling['slowdown_each']:.2f}): 2 workers reach "
               f"at most {ceiling['ceiling_speedup']:.2f}x", flush=True)
-    rows, met = [], {}
-    runs = ([] if args.no_serial else [("serial", None)]) + [(f"dask x{n}", n) for n in args.workers]
+    rows, met, all_rows = [], {}, []
+    engines = ([] if args.no_serial else [("serial", None)]) + [(f"dask x{n}", n) for n in args.workers]
+    runs = [(name, n, k) for k in range(max(1, args.rounds)) for name, n in engines]
     load_before = os.getloadavg()
-    for name, n in runs:
+    for name, n, round_no in runs:
         t0 = time.perf_counter()
         if n is None:
             _drop_caches()
@@ -147,17 +156,30 @@ def main() -> None:
                 doc = mw.compute(problem, args.model, engine=engine, **kw)
         run = doc["run"]
         tasks = [p["task"]["seconds"] or 0.0 for p in doc["points"]]
-        met[name] = [p["statuses"] for p in doc["points"]]
+        fill_seconds = sum((p.get("fill") or {}).get("task_seconds", 0.0) for p in doc["points"])
+        met[(name, round_no)] = [p["statuses"] for p in doc["points"]]
         workers = n or 1
-        rows.append({"engine": name, "workers": workers, "seconds": run["seconds"], "cluster_start_seconds": startup,
+        rows.append({"engine": name, "round": round_no, "workers": workers, "seconds": run["seconds"],
+                     "cluster_start_seconds": startup,
                      "solves": run["solves"], "solves_per_second": run["solves_per_second"],
-                     "nlp_builds": run["nlp_builds"], "task_seconds": tasks,
-                     "utilisation": sum(tasks) / (workers * run["seconds"]), "longest_task": max(tasks),
+                     "nlp_builds": run["nlp_builds"], "task_seconds": tasks, "fill_task_seconds": fill_seconds,
+                     "utilisation": (sum(tasks) + fill_seconds) / (workers * run["seconds"]),
+                     "longest_task": max(tasks),
                      "met": sum(len(p["met"]) for p in doc["points"]), "load": os.getloadavg()})
-        print(f"{name:10s} {run['seconds']:7.1f} s  {run['solves_per_second']:.3f} solves/s, "
+        print(f"{name:10s} (round {round_no + 1}) {run['seconds']:7.1f} s  {run['solves_per_second']:.3f} solves/s, "
               f"met {rows[-1]['met']}/{run['solves']}, utilisation {rows[-1]['utilisation']:.2f}, "
               f"longest task {max(tasks):.1f} s (cluster start {startup:.1f} s, NLP builds per process "
               f"{run['nlp_builds']}), load {os.getloadavg()[0]:.1f}", flush=True)
+    # each round's own speed-ups (against its own first engine), then each engine's fastest round
+    by_round: dict = {}
+    for r in rows:
+        by_round.setdefault(r["round"], []).append(r)
+    round_speedups = []
+    for _, rs in sorted(by_round.items()):
+        ref = rs[0]["seconds"] * rs[0]["workers"] if args.no_serial else rs[0]["seconds"]
+        round_speedups.append({r["engine"]: ref / r["seconds"] for r in rs})
+    all_rows = rows
+    rows = [min((r for r in all_rows if r["engine"] == name), key=lambda r: r["seconds"]) for name, _ in engines]
     base = rows[0]["seconds"] * rows[0]["workers"] if args.no_serial else rows[0]["seconds"]
     for r in rows:
         r["speedup"] = base / r["seconds"]
@@ -170,7 +192,8 @@ def main() -> None:
            "r_values": args.r_values, "depths": args.depths or [args.depth], "planes": args.planes,
            "free": args.free, "cpus": os.cpu_count(), "r_continuation": args.r_continuation,
            "same_statuses": same, "ceiling": ceiling, "load_before": load_before,
-           "load_after": os.getloadavg(), "rows": rows,
+           "load_after": os.getloadavg(), "rows": rows, "rounds": max(1, args.rounds), "all_rows": all_rows,
+           "round_speedups": round_speedups,
            "units": {"seconds": "s", "solves_per_second": "1/s", "depths": "m", "r_values": "m"}}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
@@ -179,6 +202,10 @@ def main() -> None:
     for r in rows:
         print(f"| {r['engine']} | {r['workers']} | {r['seconds']:.1f} | {r['solves_per_second']:.3f} | "
               f"{r['speedup']:.2f} | {r['efficiency']:.2f} | {r['utilisation']:.2f} | {r['longest_task']:.1f} |")
+    if len(round_speedups) > 1:
+        print("\nspeed-ups within each round (the engines run in turn): "
+              + "; ".join(f"round {k + 1}: " + ", ".join(f"{e} {v:.2f}x" for e, v in rs.items())
+                          for k, rs in enumerate(round_speedups)))
     if ceiling is not None:
         print(f"\nmachine ceiling of 2 workers: {ceiling['ceiling_speedup']:.2f}x; "
               + "; ".join(f"{r['engine']} {r['of_ceiling']:.2f} of it" for r in rows if "of_ceiling" in r))
