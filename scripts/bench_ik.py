@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import math
 import statistics
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -153,28 +152,32 @@ def _circle_run(model: str, K: int, field: str, nodes: int) -> float | None:
     goal = [0.025, 0.0, 0.110]
     times: dict[tuple[str, str], list[float]] = {}
     ok: dict[tuple[str, str], int] = {}
-    real = ikmod.solve_ik
+    real, real_seeded = ikmod.solve_ik, ds._seeded_coupled
+    inside_seeded = [0]  # > 0 while the coupled homotopy from a sequential entry runs
+
+    def seeded_marked(*a, **k):
+        inside_seeded[0] += 1
+        try:
+            return real_seeded(*a, **k)
+        finally:
+            inside_seeded[0] -= 1
 
     def timed(*a, **k):
         t0 = time.perf_counter()
         out = real(*a, **k)
-        frame, seeded = sys._getframe(1), False
-        while frame is not None and not seeded:
-            seeded = frame.f_code.co_name == "_seeded_coupled"
-            frame = frame.f_back
-        kind = "seeded" if seeded else "warm" if k.get("from_rep") is not None else "cold"
+        kind = "seeded" if inside_seeded[0] else "warm" if k.get("from_rep") is not None else "cold"
         key = (a[3] if len(a) > 3 else k.get("model", "sequential"), kind)
         times.setdefault(key, []).append(time.perf_counter() - t0)
         ok[key] = ok.get(key, 0) + bool(ikmod.converged_point(out[1]))  # IPOPT's success, or a feasible point
         return out
 
-    ikmod.solve_ik = timed
+    ikmod.solve_ik, ds._seeded_coupled = timed, seeded_marked
     try:
         t0 = time.perf_counter()
         entries = ds.solve_circle(problem, goal, "front", K, model, free)
         wall = time.perf_counter() - t0
     finally:
-        ikmod.solve_ik = real
+        ikmod.solve_ik, ds._seeded_coupled = real, real_seeded
     met = sum(e["status"] == "solved" for e in entries)
     print(f"{model}, {field} field, {nodes} intervals: circle of {K} front-view directions at {goal} m")
     print(f"  met {met}/{K} in {wall:.1f} s wall ({K / wall:.2f} directions/s, NLP builds included)")
