@@ -22,8 +22,9 @@ Benchmarks (NAME: the script and its arguments):
 * ``jacobian``: bench_jacobian.py;
 * ``control``: control_demo.py (the figure and its data written to OUT, not docs/);
 * ``workspace``: bench_workspace.py (the machine's ceiling, serial, Dask 1 and 2 workers);
-* ``map``: the full sequential map with insertion (``hybrid-casadi workspace`` as in the README,
-  2 workers, the fill pass; OUT/map).
+* ``map``: bench_workspace.py --map --workers 2 --no-ceiling (the whole sequential map with
+  insertion and its fill pass, serially, then on 2 Dask workers: the issue's scaling measure;
+  about 35 minutes).
 """
 
 from __future__ import annotations
@@ -38,7 +39,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-FREE = "tension,rotation,magnet-direction,magnet-position,insertion,extension"
 
 
 def benchmarks(out: Path, compare: str | None) -> dict[str, list[str]]:
@@ -58,10 +58,8 @@ def benchmarks(out: Path, compare: str | None) -> dict[str, list[str]]:
         "jacobian": [py, f"{s}/bench_jacobian.py"],
         "control": [py, f"{s}/control_demo.py", "--out", str(out / "control_demo.png"), "--data", str(out)],
         "workspace": [py, f"{s}/bench_workspace.py", "--out", str(out / "bench_workspace.json")],
-        "map": [py, "-m", "hybrid_casadi", "workspace", str(ROOT / "problems" / "dexterity.toml"), "--model",
-                "sequential", "--depth", "0.110", "--directions", "24", "--free", FREE, "--set",
-                "solver.nodes=10", "--workers", "2", "--out", str(out / "map"), "--plot",
-                str(out / "map.png"), "--force"],
+        "map": [py, f"{s}/bench_workspace.py", "--map", "--workers", "2", "--no-ceiling",
+                "--out", str(out / "bench_workspace_map.json")],
     }
 
 
