@@ -150,6 +150,17 @@ runs at once on the 2 cores: 244.6 s with a stride of 3 against 501.5 s with 1, 
 (2026-12-21)."""
 
 
+SEED_UNMET = False
+"""Whether a coupled circle starts a direction from its sequential seed entry when that entry
+did not meet the goal (its closest pose). False: those directions get continuation from
+their coupled neighbours and the mirror images only, no seeded attempt and no ranked cold
+start (`solve_circle`'s ``seed_unmet``). Measured before the rule (2026-12-21): in the coupled
+map with insertion (384 directions, docs/workspace.md) and the three coupled dexterity circles
+(72), none of the 130 directions whose sequential seed was unmet was met on the coupled model,
+by any start, and they took 7577 of the map's 9429 s of circle task time; at the no-insertion
+map's front circle at r = 1.6 mm (every seed unmet), 1101 s for 0 of 24."""
+
+
 SEEDED = "sequential seed"
 """The ``start`` of a coupled attempt begun at its sequential seed entry's inputs: "sequential
 seed (met)" or "sequential seed (unmet: its closest pose)"."""
@@ -409,7 +420,8 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
                  mirrors: bool = True, second_look_on: bool = False,
                  cold_budget: float | None = None, cold_directions: int | None = None,
                  seed_model: str | None = "sequential", seed_cold: bool = False,
-                 neighbour_entries: list[dict] | None = None, seed_stride: int = SEED_STRIDE) -> list[dict]:
+                 neighbour_entries: list[dict] | None = None, seed_stride: int = SEED_STRIDE,
+                 seed_unmet: bool | None = None) -> list[dict]:
     """Solve K approach directions around one plane's circle at ``target`` (one task).
 
     Parameters
@@ -461,6 +473,10 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         With a seed: the first sweep tries the seed at directions k with k % seed_stride == 0
         only, the others by continuation; a direction still unmet after the sweeps both ways
         then gets its seed (`SEED_STRIDE`; 1: every direction's seed in the first sweep).
+    seed_unmet : bool, optional
+        With a seed: also start the directions whose seed entry did not meet the goal from
+        its closest pose (default `SEED_UNMET`, False: those get continuation and mirror
+        starts only, no ranked cold start, and their reason says so).
     neighbour_entries : list of dict, optional
         The K entries of a finished circle of the same plane at a nearby target (the
         mechanics workspace's continuation in r, `hybrid_casadi.mech_workspace.compute`):
@@ -494,12 +510,18 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         raise ProblemError("dexterity: --target needs three finite numbers (m)")
     K = int(directions)
     seeds: list[dict | None] = [None] * K
+    seed_skipped: set[int] = set()  # unmet seed entries not tried (`SEED_UNMET`)
     seed_entries: list[dict] | None = None
     if model == "coupled" and seed_model is not None:
         seed_entries = solve_circle(problem, goal, plane, K, seed_model, free, max_cold=max_cold,
                                     both_ways=both_ways, mirrors=mirrors, cold_budget=cold_budget,
                                     cold_directions=cold_directions, seed_model=None)
         seeds = [seed_hint(problem, e) for e in seed_entries]
+        if not (SEED_UNMET if seed_unmet is None else seed_unmet):
+            for k, e in enumerate(seed_entries):
+                if seeds[k] is not None and e["status"] != "solved":
+                    seeds[k] = None
+                    seed_skipped.add(k)
         LOG.info("%s seed of the coupled %s circle: %d/%d met (%.1f s)", seed_model, plane,
                  sum(e["status"] == "solved" for e in seed_entries), K, sum(e["seconds"] for e in seed_entries))
     near: list[dict | None] = [None] * K
@@ -660,6 +682,10 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
                 if not src:
                     continue
             hints = [h for h in (seed_k, None if src else take_near(k)) if h is not None]
+            if k in seed_skipped and not seed_cold:
+                cold_done[k] = True  # an unmet seed: no ranked coupled cold start either
+                if not src and not hints:
+                    continue
             why = out_of_cold() if not src and not hints and k > 0 else None
             if why:
                 skipped.add(k)
@@ -669,7 +695,8 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
             out, st = solve_direction(problem, goal, vs[k], model, free, neighbours=src, hints=hints,
                                       max_cold=0 if src or hints else max(1, max_cold))
             record(k, out, st, time.perf_counter() - t0)
-            cold_done[k] = (not src and not hints) or bool(seeds[k] is not None and not seed_cold)
+            cold_done[k] = ((not src and not hints) or bool(seeds[k] is not None and not seed_cold)
+                            or (k in seed_skipped and not seed_cold))
         for _ in range(2):  # sweeps the other way (and again if the mirrors found more)
             changed = False
             if both_ways:
@@ -722,6 +749,9 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
             e["reason"] = "; ".join(filter(None, [e["reason"], f"cold starts skipped: {skip_why[-1]}"]))
         if seed_entries is not None:
             e["seed"] = seed_summary(seed_entries[k])
+            if e["status"] != "solved" and k in seed_skipped:
+                e["reason"] = "; ".join(filter(None, [e["reason"], f"its {seed_model} seed did not meet the goal: "
+                                                      "the seed and the ranked cold starts not tried (SEED_UNMET)"]))
             if e["status"] != "solved" and seeds[k] is not None and not seed_cold and k not in skipped:
                 e["reason"] = "; ".join(filter(None, [e["reason"], "ranked cold starts not tried: seeded from the "
                                                       f"{seed_model} circle (seed_cold)"]))

@@ -629,6 +629,8 @@ def compute(problem: Problem, model: str = "sequential", r_values=None, depths=N
 
         seed_fp = {"seed_stride": ds.SEED_STRIDE, "seed_failed_hold": ds.SEED_FAILED_HOLD,
                    "seed_release_fallback_last_only": ds.SEED_RELEASE_FALLBACK_LAST_ONLY}
+        if not ds.SEED_UNMET:  # (absent where unmet seeds are tried: the tasks before the rule)
+            seed_fp["seed_unmet"] = False
     by_place = {}  # (depth index, r index, plane) -> (key, fingerprint, args, depth, r, plane)
     chained = r_continuation and model in MECH_MODELS
     pred = chain_predecessors(problem, r_values) if chained else [None] * len(r_values)

@@ -945,6 +945,44 @@ def test_coupled_circle_is_seeded_from_the_sequential_circle(monkeypatch):
         ds.solve_circle(p, target, "front", K, "coupled", free, seed_model="closed-form")
 
 
+def test_an_unmet_sequential_seed_is_not_tried_on_the_coupled_model(monkeypatch):
+    """Stubbed solver, K = 4: the sequential circle meets 0 and 90 deg and ends at a closest
+    pose (a saddle 5 mm off) at 180 and 270 deg. By default (`ds.SEED_UNMET` False) the coupled
+    search starts 180 and 270 deg only by continuation from their coupled neighbours (and the
+    mirror images), never from those unmet seeds and never by a ranked coupled cold start;
+    their entries say why. ``seed_unmet=True`` tries the unmet seeds as before."""
+
+    p, free = _all_free()
+    K = 4
+    seeded_at, cold = [], []
+
+    def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
+        k = _front_index(v, K)
+        if model == "sequential":
+            ok = k in (0, 1)
+            return _stub_attempt(v, "solved" if ok else "unreachable", ok, "seq", free, 1.0 + k,
+                                 0.0 if ok else 0.005), []
+        if max_cold > 0:
+            cold.append(k)
+        seeded = [h for h in hints if h.get("label", "").startswith(ds.SEEDED)]
+        seeded_at.extend([k] * len(seeded))
+        ok = k in (0, 1) and bool(seeded or neighbours)
+        return _stub_attempt(v, "solved" if ok else "unreachable", ok, "cpl", free, 9.0, 0.0 if ok else 0.01), []
+
+    monkeypatch.setattr(ds, "solve_direction", fake)
+    target = [0.025, 0.0, 0.110]
+    assert ds.SEED_UNMET is False
+    entries = ds.solve_circle(p, target, "front", K, "coupled", free, seed_stride=1)
+    assert [e["status"] for e in entries] == ["solved", "solved", "unreachable", "unreachable"]
+    assert set(seeded_at) <= {0, 1} and not cold
+    for e in entries[2:]:
+        assert "its sequential seed did not meet the goal" in e["reason"]
+        assert e["seed"]["status"] == "unreachable"
+    seeded_at.clear()
+    ds.solve_circle(p, target, "front", K, "coupled", free, seed_stride=1, seed_unmet=True)
+    assert {2, 3} <= set(seeded_at) and not cold
+
+
 @pytest.mark.parametrize("only_from_seed", [(), (1,)])
 def test_seeds_at_every_third_direction_first_the_rest_after_the_sweeps(monkeypatch, only_from_seed):
     """Stubbed solver, K = 6, every sequential seed met; the coupled IK meets 90 deg (k = 3)
