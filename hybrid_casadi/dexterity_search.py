@@ -156,9 +156,11 @@ did not meet the goal (its closest pose). False: those directions get continuati
 their coupled neighbours and the mirror images only, no seeded attempt and no ranked cold
 start (`solve_circle`'s ``seed_unmet``). Measured before the rule (2026-12-21): in the coupled
 map with insertion (384 directions, docs/workspace.md) and the three coupled dexterity circles
-(72), none of the 130 directions whose sequential seed was unmet was met on the coupled model,
-by any start, and they took 7577 of the map's 9429 s of circle task time; at the no-insertion
-map's front circle at r = 1.6 mm (every seed unmet), 1101 s for 0 of 24."""
+(72), none of the 130 directions whose sequential seed was unmet was met by the coupled
+circle's search, from any start (one was met afterwards by the map's fill pass, which walks a
+neighbouring circle's solution and does not use seeds), and they took 7577 of the map's 9429 s
+of circle task time; the no-insertion map's front circle at r = 1.6 mm (every seed unmet) took
+1101 s for 0 of 24."""
 
 
 SEEDED = "sequential seed"
