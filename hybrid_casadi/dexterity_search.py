@@ -160,7 +160,8 @@ map with insertion (384 directions, docs/workspace.md) and the three coupled dex
 circle's search, from any start (one was met afterwards by the map's fill pass, which walks a
 neighbouring circle's solution and does not use seeds), and they took 7577 of the map's 9429 s
 of circle task time; the no-insertion map's front circle at r = 1.6 mm (every seed unmet) took
-1101 s for 0 of 24."""
+1101 s for 0 of 24 (105 s with the rule, 0 of 24). In the first map with the rule (coupled, no
+insertion) 8 directions with an unmet seed were met by continuation or a mirror image."""
 
 
 SEEDED = "sequential seed"
@@ -182,7 +183,8 @@ def seed_hint(problem: Problem, entry: dict, source: str = SEEDED) -> dict | Non
     The coupled model differs from the sequential one only by the chain's load on the tube
     (paper section III: the inside balls in the lumen, the wire's reaction), so a met
     sequential pose is within that load's deflection of a coupled one; an unmet entry's
-    closest pose (a saddle or a stable pose off the goal) is still a start near a family."""
+    closest pose (a saddle or a stable pose off the goal) is a start near a family, which
+    `solve_circle` tries only with ``seed_unmet`` (`SEED_UNMET`)."""
     if entry.get("start") is None or entry.get("tip") is None:
         return None
     met = entry["status"] == "solved"
@@ -463,8 +465,8 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         For ``model="coupled"`` only: first solve the same circle on the sequential model
         (the same options; it differs from the coupled one only by the chain's load on the
         tube, paper section III), then start every coupled direction from that circle's
-        entry at the same angle (`seed_hint`: its inputs, met or, when unmet, its closest
-        pose) before any ranked cold start; ``None``: no seed. See `SEEDED` below and
+        entry at the same angle (`seed_hint`: its inputs, met or, when unmet and with
+        ``seed_unmet``, its closest pose) before any ranked cold start; ``None``: no seed. See `SEEDED` below and
         docs/dexterity.md, "Coupled circles seeded from the sequential one".
     seed_cold : bool
         With a seed: also try the ranked coupled cold starts at directions the seed did
