@@ -686,10 +686,9 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
                 if not src:
                     continue
             hints = [h for h in (seed_k, None if src else take_near(k)) if h is not None]
-            if k in seed_skipped and not seed_cold:
-                cold_done[k] = True  # an unmet seed: no ranked coupled cold start either
-                if not src and not hints:
-                    continue
+            if k in seed_skipped and not seed_cold and not src and not hints:
+                cold_done[k] = True  # an unmet seed and nothing to continue from: left to the sweeps
+                continue
             why = out_of_cold() if not src and not hints and k > 0 else None
             if why:
                 skipped.add(k)

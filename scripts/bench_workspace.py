@@ -140,7 +140,7 @@ def main() -> None:
               f"the first {ceiling['alone_first_seconds']:.1f} s), two at once "
               f"{max(ceiling['pair_seconds']):.1f} s each (x{ceiling['slowdown_each']:.2f}): 2 workers reach "
               f"at most {ceiling['ceiling_speedup']:.2f}x", flush=True)
-    rows, met, all_rows = [], {}, []
+    rows, met = [], {}
     engines = ([] if args.no_serial else [("serial", None)]) + [(f"dask x{n}", n) for n in args.workers]
     runs = [(name, n, k) for k in range(max(1, args.rounds)) for name, n in engines]
     load_before = os.getloadavg()
