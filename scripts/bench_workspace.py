@@ -114,6 +114,8 @@ def main() -> None:
                     help="run the engines in turn this many times (serial, 1, 2 workers, serial, ...): "
                          "each engine's fastest round is its row, and each round's own speed-ups are reported")
     args = ap.parse_args()
+    if args.rounds < 1:
+        ap.error(f"--rounds: {args.rounds}: must be >= 1")
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     from threadpoolctl import threadpool_limits
@@ -142,7 +144,7 @@ def main() -> None:
               f"at most {ceiling['ceiling_speedup']:.2f}x", flush=True)
     rows, met = [], {}
     engines = ([] if args.no_serial else [("serial", None)]) + [(f"dask x{n}", n) for n in args.workers]
-    runs = [(name, n, k) for k in range(max(1, args.rounds)) for name, n in engines]
+    runs = [(name, n, k) for k in range(args.rounds) for name, n in engines]
     load_before = os.getloadavg()
     for name, n, round_no in runs:
         t0 = time.perf_counter()
@@ -192,7 +194,7 @@ def main() -> None:
            "r_values": args.r_values, "depths": args.depths or [args.depth], "planes": args.planes,
            "free": args.free, "cpus": os.cpu_count(), "r_continuation": args.r_continuation,
            "same_statuses": same, "ceiling": ceiling, "load_before": load_before,
-           "load_after": os.getloadavg(), "rows": rows, "rounds": max(1, args.rounds), "all_rows": all_rows,
+           "load_after": os.getloadavg(), "rows": rows, "rounds": args.rounds, "all_rows": all_rows,
            "round_speedups": round_speedups,
            "units": {"seconds": "s", "solves_per_second": "1/s", "depths": "m", "r_values": "m"}}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
