@@ -216,3 +216,48 @@ def test_field_rows_are_the_stationarity_rows_the_magnet_moves(model, field):
     np.testing.assert_array_equal(ikm.field_rows, reference)
     assert ikm.nlp.lean_rows is not None and np.array_equal(ikm.nlp.lean_rows, ikm.field_rows)
     assert 0 < reference.size < n_eq / 4
+
+
+@pytest.mark.parametrize("model", ["sequential", "coupled"])
+def test_round_trip_whose_warm_start_fails_is_the_forward_call(problem, model, monkeypatch):
+    """The forward re-solve of an IK solution (`ik._round_trip`) starts warm at the IK's
+    mechanical state; when that start does not converge (`ik.ROUND_TRIP_FALLBACK`), the
+    inputs are solved as a forward call solves them. Reference: a separate forward call of
+    the same inputs. The IK's state here is the equilibrium of other inputs (3 N more
+    tension, the magnet turned), and the warm start is made to fail."""
+    from hybrid_casadi import ik as ikmod
+    from hybrid_casadi.statics import solve_forward
+
+    found = with_inputs(problem, [4.0], 0.3, [0.0, 0.6, 0.8])
+    other = with_inputs(problem, [7.0], 0.3, [0.6, 0.0, 0.8])
+    fm, rep, _, _ = solve_forward(other, model, refine=False)
+    sol = fm.var.unpack(rep.x)
+    n_c = fm.n_tube_rows
+    if model == "coupled":
+        sol["ik_lambda"] = np.concatenate([rep.lam_g[:n_c], rep.lam_g[fm.eq_rows]])
+    else:
+        sol["ik_lambda_tube"], sol["ik_mu_chain"] = rep.lam_g[:n_c], rep.lam_g[fm.eq_rows]
+    reference = forward_result(found, model)
+    assert reference["status"] == "solved" and reference["stable"]
+
+    solve = type(fm.nlp).solve
+    warm_calls, forward_calls = [], []
+
+    def failing_warm(self, x0, p, *args, **kw):
+        out = solve(self, x0, p, *args, **kw)
+        if kw.get("lam_g0") is not None and self is fm.nlp:
+            warm_calls.append(1)
+            return replace(out, success=False, status="Maximum_Iterations_Exceeded")
+        return out
+
+    def counted(*args, **kw):
+        forward_calls.append(1)
+        return solve_forward(*args, **kw)
+
+    monkeypatch.setattr(type(fm.nlp), "solve", failing_warm)
+    monkeypatch.setattr(ikmod, "solve_forward", counted)
+    out = ikmod._round_trip(found, model, None, sol)
+    assert warm_calls and forward_calls == [1]
+    assert out["status"] == "solved" and out["stable"]
+    assert np.linalg.norm(np.subtract(out["tip"], reference["tip"])) < 1e-8
+    assert np.degrees(np.arccos(min(1.0, float(np.dot(out["tip_direction"], reference["tip_direction"]))))) < 1e-5
