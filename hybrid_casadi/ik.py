@@ -1095,23 +1095,13 @@ def goal_of(out: dict) -> np.ndarray:
     return np.asarray(out["goal"], float)
 
 
-ROUND_TRIP_MAX_ITER = 10
-"""Iteration cap of the forward re-solve's warm start from the IK's mechanical state
-(`_round_trip`). At an IK solution that meets the goal the state is the forward equilibrium
-and the warm start confirms it in 0-5 iterations (0: the Newton fast path; 118 met attempts on
-three circles of the mechanics map, sequential and coupled, 2026-12-21); a start that needs
-more has moved off the IK's state (a saddle left), and the forward call
-(`ROUND_TRIP_FALLBACK`) solves the inputs instead. Was `solve.WARM_MAX_ITER` (30)."""
-
-
 ROUND_TRIP_FALLBACK = "forward"
 """What the forward re-solve of an IK solution (`_round_trip`) does when its warm start from
-the IK's mechanical state does not converge within `ROUND_TRIP_MAX_ITER` iterations (a saddle
+the IK's mechanical state does not converge within `solve.WARM_MAX_ITER` iterations (a saddle
 the energy minimisation leaves, or no equilibrium there): ``"forward"`` solves the found
 inputs as a forward call does (`solve_forward` on the IK's grid: for the sequential model the
 tube alone, then the chain); ``"plain"``, the earlier rule, a cold IPOPT solve of the one
-forward NLP from the IK's state. Measured (with the warm start capped at 30 iterations, as it
-was then) on two circles of the mechanics map (sequential,
+forward NLP from the IK's state. Measured on two circles of the mechanics map (sequential,
 every input free, exact field, 10 intervals, 2026-12-21: front r = 65.5 mm and side r = 1.6 mm
 at depth 110 mm): 57 such round trips, none of them part of a met attempt; "plain" took 94.5 s
 of the circles' 402 s (about 130 IPOPT iterations each), "forward" 5.0 s; the same status in
@@ -1143,7 +1133,7 @@ def _round_trip(found: Problem, model: str, ikm: IKModel, sol: dict) -> dict:
         lam[:n_c] = sol["ik_lambda_tube"]
         lam[fm.eq_rows] = sol["ik_mu_chain"]
     t0 = time.perf_counter()
-    rep = fm.nlp.solve(x0, p, lam_g0=lam, max_iter=ROUND_TRIP_MAX_ITER)
+    rep = fm.nlp.solve(x0, p, lam_g0=lam)
     if not rep.success and ROUND_TRIP_FALLBACK == "forward":
         # not an equilibrium IPOPT confirms from there: the inputs as a forward call solves
         # them (cold, as `_initial_point`'s forward solves), on this grid (the same model)
