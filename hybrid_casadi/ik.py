@@ -1095,27 +1095,9 @@ def goal_of(out: dict) -> np.ndarray:
     return np.asarray(out["goal"], float)
 
 
-ROUND_TRIP_FALLBACK = "forward"
-"""What the forward re-solve of an IK solution (`_round_trip`) does when its warm start from
-the IK's mechanical state does not converge within `solve.WARM_MAX_ITER` iterations (a saddle
-the energy minimisation leaves, or no equilibrium there): ``"forward"`` solves the found
-inputs as a forward call does (`solve_forward` on the IK's grid: for the sequential model the
-tube alone, then the chain); ``"plain"``, the earlier rule, a cold IPOPT solve of the one
-forward NLP from the IK's state. Measured on two circles of the mechanics map (sequential,
-every input free, exact field, 10 intervals, 2026-12-21: front r = 65.5 mm and side r = 1.6 mm
-at depth 110 mm): 57 such round trips, none of them part of a met attempt; "plain" took 94.5 s
-of the circles' 402 s (about 130 IPOPT iterations each), "forward" 5.0 s; the same status in
-54, the same equilibrium (tip within 1e-7 mm) in 46 of the 52 solved both ways, another
-stable branch in 6, and a stable equilibrium in 3 where "plain" found none
-(docs/performance.md, "Forward re-solves of unmet IK attempts")."""
-
-
 def _round_trip(found: Problem, model: str, ikm: IKModel, sol: dict) -> dict:
     """Forward statics from the found inputs, started at the IK's mechanical state: an
-    energy minimisation, so a saddle or a non-equilibrium moves away and is caught. When
-    that warm start does not converge, the inputs are solved as a forward call solves them
-    (`ROUND_TRIP_FALLBACK`); either way the equilibrium returned is one of the forward model
-    for these inputs, judged (stable or not) by `ForwardModel.judge`."""
+    energy minimisation, so a saddle or a non-equilibrium moves away and is caught."""
     st, nodes_s = structure_for(found, model)
     fm = get_model(st, found.solver.tolerance, found.solver.max_iterations)
     p = fm.parameters(found, nodes_s)
@@ -1134,12 +1116,7 @@ def _round_trip(found: Problem, model: str, ikm: IKModel, sol: dict) -> dict:
         lam[fm.eq_rows] = sol["ik_mu_chain"]
     t0 = time.perf_counter()
     rep = fm.nlp.solve(x0, p, lam_g0=lam)
-    if not rep.success and ROUND_TRIP_FALLBACK == "forward":
-        # not an equilibrium IPOPT confirms from there: the inputs as a forward call solves
-        # them (cold, as `_initial_point`'s forward solves), on this grid (the same model)
-        fm_f, rep_f, p_f, _ = solve_forward(found, model, refine=False)
-        rep, p = (rep_f, p_f) if fm_f is fm else (fm.nlp.solve(x0, p), p)
-    elif not rep.success:  # "plain": a cold solve from the IK's state
+    if not rep.success:  # not an equilibrium IPOPT can confirm from there: a plain solve
         rep = fm.nlp.solve(x0, p)
     fm.judge(rep, p)
     return result_object(found, model, fm, rep, p, nodes_s, time.perf_counter() - t0)
