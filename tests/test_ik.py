@@ -219,12 +219,13 @@ def test_field_rows_are_the_stationarity_rows_the_magnet_moves(model, field):
 
 
 @pytest.mark.parametrize("model", ["sequential", "coupled"])
-def test_round_trip_whose_warm_start_fails_is_the_forward_call(problem, model, monkeypatch):
+def test_round_trip_whose_warm_start_fails_finds_the_forward_equilibrium(problem, model, monkeypatch):
     """The forward re-solve of an IK solution (`ik._round_trip`) starts warm at the IK's
-    mechanical state; when that start does not converge (`ik.ROUND_TRIP_FALLBACK`), the
-    inputs are solved as a forward call solves them. Reference: a separate forward call of
-    the same inputs. The IK's state here is the equilibrium of other inputs (3 N more
-    tension, the magnet turned), and the warm start is made to fail."""
+    mechanical state; when that start does not converge, a cold solve from the same state
+    follows. Either way the result must be an equilibrium of the forward model for the found
+    inputs. Reference: a separate forward call of the same inputs (their equilibrium is
+    unique here). The IK's state is the equilibrium of other inputs (3 N more tension, the
+    magnet turned), and the warm start is made to fail."""
     from hybrid_casadi import ik as ikmod
     from hybrid_casadi.statics import solve_forward
 
@@ -241,23 +242,20 @@ def test_round_trip_whose_warm_start_fails_is_the_forward_call(problem, model, m
     assert reference["status"] == "solved" and reference["stable"]
 
     solve = type(fm.nlp).solve
-    warm_calls, forward_calls = [], []
+    calls = []
 
     def failing_warm(self, x0, p, *args, **kw):
         out = solve(self, x0, p, *args, **kw)
-        if kw.get("lam_g0") is not None and self is fm.nlp:
-            warm_calls.append(1)
-            return replace(out, success=False, status="Maximum_Iterations_Exceeded")
+        if self is fm.nlp:
+            warm = kw.get("lam_g0") is not None
+            calls.append("warm" if warm else "cold")
+            if warm:
+                return replace(out, success=False, status="Maximum_Iterations_Exceeded")
         return out
 
-    def counted(*args, **kw):
-        forward_calls.append(1)
-        return solve_forward(*args, **kw)
-
     monkeypatch.setattr(type(fm.nlp), "solve", failing_warm)
-    monkeypatch.setattr(ikmod, "solve_forward", counted)
     out = ikmod._round_trip(found, model, None, sol)
-    assert warm_calls and forward_calls == [1]
+    assert calls == ["warm", "cold"]
     assert out["status"] == "solved" and out["stable"]
     assert np.linalg.norm(np.subtract(out["tip"], reference["tip"])) < 1e-8
     assert np.degrees(np.arccos(min(1.0, float(np.dot(out["tip_direction"], reference["tip_direction"]))))) < 1e-5
