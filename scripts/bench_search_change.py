@@ -32,8 +32,9 @@ import sys
 import time
 from pathlib import Path
 
+from hybrid_casadi.mech_workspace import FREE_NAMES
+
 ROOT = Path(__file__).resolve().parents[1]
-ALL_FREE = "tension,rotation,magnet-direction,magnet-position,insertion,extension"
 
 
 def workspace_command(args, out: Path) -> list[str]:
@@ -90,7 +91,7 @@ def main() -> int:
     ap.add_argument("--r-values", type=float, nargs="+", default=[0.0122, 0.0229], help="m")
     ap.add_argument("--map", action="store_true", help="the map's 8 default r values (overrides --r-values)")
     ap.add_argument("--directions", type=int, default=24)
-    ap.add_argument("--free", default=ALL_FREE)
+    ap.add_argument("--free", default=",".join(FREE_NAMES))
     ap.add_argument("--nodes", type=int, default=10)
     ap.add_argument("--out", default="out/search_change")
     ap.add_argument("--timeout", type=float, default=None, help="s: stop both runs then, compare what both finished")
