@@ -270,6 +270,7 @@ def solve_case(task: tuple) -> dict:
     except ProblemError as exc:
         result = {"model": model, "status": "failed", "reason": f"invalid parameters: {exc}"}
     except Exception as exc:  # noqa: BLE001 - a case must never stop the batch
+        interrupts.reraise_if_interrupt(exc)  # ... but a signal does
         result = {"model": model, "status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
     else:
         try:
@@ -289,6 +290,7 @@ def solve_case(task: tuple) -> dict:
             result["tube_tip_proxy"] = proxy
             result["lengths"] = lengths
         except Exception as exc:  # noqa: BLE001
+            interrupts.reraise_if_interrupt(exc)
             result = {"model": model, "status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
     seconds = time.perf_counter() - t0
     result["case"] = {"index": index, "inputs": meta["inputs"], "model": model,
@@ -580,7 +582,8 @@ def _structure_key(case: Case, model: str, source: str):
         problem = build_problem(copy.deepcopy(case.doc), source)
         return (structure_for(problem, model if problem.has_chain else "tube")[0],
                 problem.solver.tolerance, problem.solver.max_iterations)
-    except Exception:  # noqa: BLE001 - an invalid case fails later, in its own slot
+    except Exception as exc:  # noqa: BLE001 - an invalid case fails later, in its own slot
+        interrupts.reraise_if_interrupt(exc)
         return "invalid"
 
 

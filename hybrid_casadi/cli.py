@@ -86,6 +86,14 @@ def _silence_stdout() -> None:
         pass
 
 
+def _interrupted(exc: KeyboardInterrupt) -> int:
+    """Remove temporary files, say which signal stopped the run; the exit status 128 + it."""
+    remove_temporaries()
+    signum = getattr(exc, "signum", None) or interrupts.received() or int(signal.SIGINT)
+    print(f"interrupted ({signal.Signals(signum).name})", file=sys.stderr)
+    return 128 + signum
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI and exit: one line on stderr for every expected failure, no traceback."""
     _process_setup()
@@ -98,10 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         code = EXIT_BAD_INPUT
     except KeyboardInterrupt as exc:
-        remove_temporaries()
-        signum = getattr(exc, "signum", None) or interrupts.received() or 2
-        print(f"interrupted ({signal.Signals(signum).name})", file=sys.stderr)
-        code = 128 + signum
+        code = _interrupted(exc)
     except BrokenPipeError:  # the reader went away (| head): stop quietly
         _silence_stdout()
         code = EXIT_BROKEN_PIPE
@@ -114,6 +119,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: cannot write{where}: {exc.strerror or exc}", file=sys.stderr)
             _silence_stdout()
             code = EXIT_BAD_INPUT
+    except Exception as exc:  # a signal inside a C call (CasADi) comes back as a SystemError
+        try:
+            interrupts.reraise_if_interrupt(exc)
+        except KeyboardInterrupt as stop:
+            code = _interrupted(stop)
+        else:
+            raise
     finally:
         remove_temporaries()
     sys.exit(code)

@@ -51,6 +51,45 @@ def received() -> int | None:
     return _RECEIVED[0] if _RECEIVED else None
 
 
+def reraise_if_interrupt(exc: BaseException) -> None:
+    """Re-raise a signal that ``exc`` stands for; return if ``exc`` is a failure of its own.
+
+    A ``KeyboardInterrupt`` raised by a signal handler while CPython is inside a C call
+    (a CasADi function's result converted by ``DM.__array__``) comes back as a
+    ``SystemError`` ("returned a result with an exception set") with the interrupt as its
+    cause. Code that catches ``Exception`` to keep a batch or a workspace going calls this
+    first, so the signal stops the run instead of being written down as a failed case:
+    `Interrupted` if a signal arrived since `install`, else the ``KeyboardInterrupt``
+    found in the chain of causes (Ctrl-C in a Python session without `install`).
+
+    Examples
+    --------
+    >>> def casadi_call_hit_by_ctrl_c():
+    ...     try:
+    ...         raise KeyboardInterrupt
+    ...     except KeyboardInterrupt as inner:
+    ...         raise SystemError("returned a result with an exception set") from inner
+    >>> try:
+    ...     try:
+    ...         casadi_call_hit_by_ctrl_c()
+    ...     except Exception as exc:  # a batch's "a case must never stop the batch"
+    ...         reraise_if_interrupt(exc)
+    ...         print("failed case")
+    ... except KeyboardInterrupt:
+    ...     print("stopped")
+    stopped
+    """
+    if _RECEIVED:
+        raise Interrupted(_RECEIVED[0]) from exc
+    seen: BaseException | None = exc
+    for _ in range(32):  # a chain of causes, cut short if it loops
+        if seen is None:
+            return
+        if isinstance(seen, KeyboardInterrupt):
+            raise seen
+        seen = seen.__cause__ or seen.__context__
+
+
 def check() -> None:
     """Raise `Interrupted` if a signal arrived (even one CasADi swallowed)."""
     if _RECEIVED:

@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import interrupts
 from .jsonio import csv_cell, write_atomic, write_json
 from .params import Problem
 from .validation import ProblemError
@@ -229,6 +230,7 @@ def circle_task(problem: Problem, target, plane: str, directions: int, model: st
                                        cold_directions=cold_directions,
                                        neighbour_entries=near if near and len(near) == directions else None)
     except Exception as exc:  # noqa: BLE001 - a task reports, the run goes on
+        interrupts.reraise_if_interrupt(exc)  # ... but a signal stops it
         return {"status": "failed", "reason": " ".join(f"{type(exc).__name__}: {exc}".split()),
                 "seconds": time.perf_counter() - t0}
     after = _nlp_count()
@@ -260,6 +262,7 @@ def fill_task(problem: Problem, target, plane: str, circle: dict, neighbours: li
         nbs = [(t, r["directions"]) for t, r in neighbours if r.get("status") == "done" and r.get("directions")]
         entries, report = fill_circle(problem, target, plane, circle["directions"], nbs, model, tuple(free))
     except Exception as exc:  # noqa: BLE001 - a task reports, the run goes on
+        interrupts.reraise_if_interrupt(exc)  # ... but a signal stops it
         return {"status": "failed", "reason": " ".join(f"{type(exc).__name__}: {exc}".split()),
                 "seconds": time.perf_counter() - t0}
     after = _nlp_count()

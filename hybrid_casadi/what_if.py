@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from . import interrupts
 from .params import Problem
 
 MAX_EXTENSIONS = 2
@@ -176,6 +177,7 @@ def what_it_would_take(problem: Problem, target, entry: dict, model: str = "sequ
                 if out2 is not None and (out2["status"] == "solved" or out["position_error"] is None):
                     out = out2
         except Exception as exc:  # noqa: BLE001 - one change failing is a result, not an abort
+            interrupts.reraise_if_interrupt(exc)
             out = {"status": "failed", "reason": " ".join(f"{type(exc).__name__}: {exc}".split())}
         report.append({"change": rel.name, "description": rel.description, "met": out["status"] == "solved",
                        "status": out["status"], "reason": out.get("reason"), "start": out.get("start"),

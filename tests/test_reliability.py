@@ -397,6 +397,85 @@ def test_signal_stops_forward_with_130():
     assert outs == "" and "Traceback" not in err
 
 
+def _signal_inside_a_c_call():
+    """What CPython does when SIGINT lands while CasADi converts a result (``DM.__array__``):
+    the handler's exception comes back as a SystemError whose cause is the interrupt."""
+    try:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(5.0)  # the handler runs here
+    except KeyboardInterrupt as exc:
+        raise SystemError("<function DM.__array__> returned a result with an exception set") from exc
+    raise AssertionError("SIGINT was not delivered")
+
+
+@pytest.fixture
+def own_signal_handlers():
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    from hybrid_casadi import interrupts
+
+    yield interrupts
+    for sig, handler in saved.items():
+        signal.signal(sig, handler)
+    interrupts._RECEIVED.clear()
+
+
+def test_signal_inside_a_casadi_call_exits_130_in_one_line(monkeypatch, capsys, own_signal_handlers):
+    # CI once saw `forward` end with exit 1 and a SystemError traceback after Ctrl-C
+    from hybrid_casadi import cli
+
+    monkeypatch.setattr(cli, "run", lambda argv: _signal_inside_a_c_call())
+    with pytest.raises(SystemExit) as stop:
+        cli.main(["forward", str(PAPER)])
+    err = capsys.readouterr().err
+    assert stop.value.code == 130, err
+    assert err.strip() == "interrupted (SIGINT)", err
+
+
+@pytest.mark.parametrize("installed", [True, False], ids=["cli-handlers", "python-default"])
+def test_signal_inside_a_case_stops_the_batch_not_fails_the_case(monkeypatch, own_signal_handlers, installed):
+    # a batch keeps going past a failed case, but a signal is not a failed case
+    from hybrid_casadi import batch, statics
+
+    if installed:
+        own_signal_handlers.install()
+    else:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    monkeypatch.setattr(statics, "forward_result", lambda *a, **k: _signal_inside_a_c_call())
+    doc = load_document(PAPER)
+    meta = {"inputs": {}, "set": [], "base": str(PAPER), "sha": "0", "warm": False, "uncertainty": None}
+    with pytest.raises(KeyboardInterrupt):
+        batch.solve_case((0, doc, "sequential", meta))
+
+
+@pytest.mark.parametrize("installed", [True, False], ids=["cli-handlers", "python-default"])
+def test_signal_inside_a_circle_stops_the_workspace_not_fails_the_task(monkeypatch, own_signal_handlers,
+                                                                          installed):
+    from hybrid_casadi import dexterity_search, mech_workspace
+
+    if installed:
+        own_signal_handlers.install()
+    else:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    monkeypatch.setattr(dexterity_search, "beyond_reach_circle", lambda *a, **k: _signal_inside_a_c_call())
+    with pytest.raises(KeyboardInterrupt):
+        mech_workspace.circle_task(load_problem(PAPER), (0.0, 0.0, 0.11), "front", 4, "sequential",
+                                   ("tension", "rotation", "magnet-direction"))
+
+
+def test_a_plain_system_error_in_a_case_is_still_a_failed_case(monkeypatch, own_signal_handlers):
+    from hybrid_casadi import batch, statics
+
+    own_signal_handlers.install()
+
+    def broken(*a, **k):
+        raise SystemError("a real failure")
+
+    monkeypatch.setattr(statics, "forward_result", broken)
+    meta = {"inputs": {}, "set": [], "base": str(PAPER), "sha": "0", "warm": False, "uncertainty": None}
+    rec = batch.solve_case((0, load_document(PAPER), "sequential", meta))
+    assert rec["status"] == "failed" and "a real failure" in rec["reason"]
+
+
 @pytest.mark.skipif(sys.platform != "linux", reason="signals and /proc: Linux")
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_workers_die_with_the_batch(tmp_path, sig):
