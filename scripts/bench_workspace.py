@@ -42,6 +42,8 @@ import time
 from pathlib import Path
 
 ALL_FREE = "tension,rotation,magnet-direction,magnet-position,insertion,extension"
+"""`hybrid_casadi.mech_workspace.FREE_NAMES`, written out: importing the package here would
+load numpy in the spawned ceiling processes before their one-BLAS-thread setting."""
 
 
 def _drop_caches() -> None:

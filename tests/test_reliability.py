@@ -462,6 +462,18 @@ def test_signal_inside_a_circle_stops_the_workspace_not_fails_the_task(monkeypat
                                    ("tension", "rotation", "magnet-direction"))
 
 
+def test_signal_inside_a_serial_engine_task_stops_the_run(own_signal_handlers):
+    from hybrid_casadi.runs.engines import SerialEngine
+
+    own_signal_handlers.install()
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        for key, result in SerialEngine().run(lambda k: _signal_inside_a_c_call() if k == "b" else k,
+                                              [("a", ("a",)), ("b", ("b",)), ("c", ("c",))]):
+            done.append((key, result))
+    assert done == [("a", "a")]
+
+
 def test_a_plain_system_error_in_a_case_is_still_a_failed_case(monkeypatch, own_signal_handlers):
     from hybrid_casadi import batch, statics
 

@@ -35,6 +35,7 @@ import uuid
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
+from .. import interrupts
 from ..validation import ProblemError
 
 ALLOWED_FAILURES = 3
@@ -177,6 +178,7 @@ class SerialEngine(Engine):
             except (KeyboardInterrupt, ProblemError):
                 raise
             except Exception as exc:  # noqa: BLE001 - reported like a Dask task error
+                interrupts.reraise_if_interrupt(exc)  # a signal inside a C call is not a task error
                 result = on_error(key, _one_line(f"{type(exc).__name__}: {exc}"))
             queue.done(key, result)
             yield key, result
@@ -303,6 +305,7 @@ class DaskEngine(Engine):
                 try:
                     result = fut.result()
                 except Exception as exc:  # noqa: BLE001 - KilledWorker, the task's own error
+                    interrupts.reraise_if_interrupt(exc)
                     result = on_error(key, _one_line(f"{type(exc).__name__}: {exc}"))
                 fut.release()
                 in_flight[0] -= 1
