@@ -51,7 +51,7 @@ from .nlp import HybridStructure, Mechanics, chain_parameters, structure_for
 from .packing import Pack
 from .params import Problem
 from .solve import CompiledNLP, ipopt_options, ipopt_print_level
-from .statics import carried_chain, get_model, result_object, solve_forward
+from .statics import get_model, result_object, solve_forward
 from .tube import tube_parameters
 from .validation import ProblemError
 
@@ -1116,50 +1116,7 @@ def _round_trip(found: Problem, model: str, ikm: IKModel, sol: dict) -> dict:
         lam[fm.eq_rows] = sol["ik_mu_chain"]
     t0 = time.perf_counter()
     rep = fm.nlp.solve(x0, p, lam_g0=lam)
-    if not rep.success and model == "sequential" and SEQUENTIAL_CHAIN_FALLBACK:
-        rep = _chain_minimum_on_tube(found, st, nodes_s, fm, x0, p, sol) or rep
     if not rep.success:  # not an equilibrium IPOPT can confirm from there: a plain solve
         rep = fm.nlp.solve(x0, p)
     fm.judge(rep, p)
     return result_object(found, model, fm, rep, p, nodes_s, time.perf_counter() - t0)
-
-
-SEQUENTIAL_CHAIN_FALLBACK = True
-"""Sequential round trips whose warm re-solve fails try `_chain_minimum_on_tube` before the
-cold re-solve of the one NLP (docs/performance.md, 'Forward re-solves of unmet IK attempts')."""
-
-
-def _chain_minimum_on_tube(found: Problem, st: HybridStructure, nodes_s, fm, x0, p, sol: dict):
-    """The sequential model's equilibrium of the found inputs next to the IK's state: the tube
-    alone (warm from the IK's tube and its multipliers), then the chain's minimum on that tube
-    from the IK's chain carried rigidly with the tube's tip (`statics.ForwardModel.chain_solve`,
-    IPOPT without the Newton fast path, which would stay on a saddle; warm from the IK's chain
-    multipliers, then cold from the same state). The same two solves as a
-    warm forward call (`statics._solve_sequential`), exact for this model (paper eq. 7), but
-    started where the IK ended, so the minimum found is the one next to it, not the forward
-    call's own start's. Returns the one NLP's report, or None when a solve fails, the chain
-    folds, or the tube carries load moments (then the one NLP is solved cold)."""
-    if any(st.tube.load_moments):
-        return None
-    tube_fm = get_model(HybridStructure(st.tube, "tube"), found.solver.tolerance, found.solver.max_iterations)
-    p_tube = tube_fm.parameters(found, nodes_s)
-    tube_x0 = tube_fm.var.pack({k: v for k, v in sol.items() if k in tube_fm.var.blocks})
-    tube_rep = tube_fm.nlp.solve(tube_x0, p_tube, lam_g0=sol["ik_lambda_tube"])
-    if not tube_rep.success:
-        return None
-    values = fm.var.unpack(x0)
-    values.update(tube_fm.var.unpack(tube_rep.x))
-    values["tube_lam"] = tube_rep.lam_g
-    x_tube = fm.var.pack(values)
-    fm.chain_nlp()  # built on first use; it defines the chain's unknowns fm._z_idx
-    x_start = x_tube.copy()  # the re-solved tube, the IK's chain moved with its tip
-    x_start[fm._z_idx] = carried_chain(fm, x0, x_tube, p)[fm._z_idx]
-    n_ineq = fm.ineq_rows.stop - fm.ineq_rows.start
-    lam_chain0 = np.concatenate([np.asarray(sol["ik_mu_chain"], float).ravel(), np.zeros(n_ineq)])
-    chain_rep = fm.chain_solve(x_start, p, lam_chain0=lam_chain0, fast=False)
-    if not chain_rep.success:  # the IK's multipliers did not help: from the same state, cold
-        chain_rep = fm.chain_solve(x_start, p, fast=False)
-    if not chain_rep.success:
-        return None
-    rep = fm.sequential_report(x_start, p, tube_rep, chain_rep)
-    return rep if rep.success and not fm.folded(rep.x, p) else None

@@ -593,7 +593,7 @@ def _solve_sequential(problem: Problem, fm: ForwardModel, tube_fm: ForwardModel,
         chain_rep = None
         if k == 0 and last is not None:  # warm: the last chain state and multipliers,
             xw = x0.copy()  # carried rigidly with the tube's tip (its constraints stay satisfied)
-            xw[fm._z_idx] = carried_chain(fm, last.x, x0, p)[fm._z_idx]
+            xw[fm._z_idx] = _carried_chain(fm, last.x, x0, p)[fm._z_idx]
             chain_rep = fm.chain_solve(xw, p, lam_chain0=last.chain_lam_g, lam_x0=last.chain_lam_x)
             if chain_rep.success:
                 x0 = xw
@@ -616,7 +616,7 @@ def _solve_sequential(problem: Problem, fm: ForwardModel, tube_fm: ForwardModel,
     return fm, best, p, nodes_s
 
 
-def carried_chain(fm: ForwardModel, x_old, x_new, p) -> np.ndarray:
+def _carried_chain(fm: ForwardModel, x_old, x_new, p) -> np.ndarray:
     """`x_old`'s chain variables moved rigidly with the tube's tip from `x_old` to `x_new`:
     the extended balls (positions / L) about the tip, every dipole rotated by the tip's
     rotation (the start of a warm chain solve, `_solve_sequential`)."""

@@ -218,17 +218,13 @@ def test_field_rows_are_the_stationarity_rows_the_magnet_moves(model, field):
     assert 0 < reference.size < n_eq / 4
 
 
-@pytest.mark.parametrize("model, chain_fallback", [("sequential", True), ("sequential", False),
-                                                   ("coupled", None)])
-def test_round_trip_whose_warm_start_fails_finds_the_forward_equilibrium(problem, model, chain_fallback,
-                                                                         monkeypatch):
+@pytest.mark.parametrize("model", ["sequential", "coupled"])
+def test_round_trip_whose_warm_start_fails_finds_the_forward_equilibrium(problem, model, monkeypatch):
     """The forward re-solve of an IK solution (`ik._round_trip`) starts warm at the IK's
-    mechanical state; when that start does not converge, the sequential model first solves the
-    tube alone and the chain's minimum on it from the IK's chain (`_chain_minimum_on_tube`),
-    and a cold solve of the one NLP from the same state follows when that fails too (or at once
-    in the coupled model). Every way the result must be an equilibrium of the forward model for
-    the found inputs. Reference: a separate forward call of the same inputs (their equilibrium
-    is unique here). The IK's state is the equilibrium of other inputs (3 N more tension, the
+    mechanical state; when that start does not converge, a cold solve from the same state
+    follows. Either way the result must be an equilibrium of the forward model for the found
+    inputs. Reference: a separate forward call of the same inputs (their equilibrium is
+    unique here). The IK's state is the equilibrium of other inputs (3 N more tension, the
     magnet turned), and the warm start is made to fail."""
     from hybrid_casadi import ik as ikmod
     from hybrid_casadi.statics import solve_forward
@@ -258,20 +254,8 @@ def test_round_trip_whose_warm_start_fails_finds_the_forward_equilibrium(problem
         return out
 
     monkeypatch.setattr(type(fm.nlp), "solve", failing_warm)
-    chain_calls = []
-    chain_solve = type(fm).chain_solve
-
-    def counted_chain_solve(self, *args, **kw):
-        chain_calls.append(kw.get("fast"))
-        out = chain_solve(self, *args, **kw)
-        return out if chain_fallback else replace(out, success=False, status="Infeasible_Problem_Detected")
-
-    monkeypatch.setattr(type(fm), "chain_solve", counted_chain_solve)
     out = ikmod._round_trip(found, model, None, sol)
-    if chain_fallback:  # the tube and the chain's minimum next to the IK's state: no cold solve
-        assert calls == ["warm"] and chain_calls and set(chain_calls) == {False}
-    else:
-        assert calls == ["warm", "cold"] and chain_calls == ([False, False] if model == "sequential" else [])
+    assert calls == ["warm", "cold"]
     assert out["status"] == "solved" and out["stable"]
     assert np.linalg.norm(np.subtract(out["tip"], reference["tip"])) < 1e-8
     assert np.degrees(np.arccos(min(1.0, float(np.dot(out["tip_direction"], reference["tip_direction"]))))) < 1e-5
