@@ -86,6 +86,15 @@ def _silence_stdout() -> None:
         pass
 
 
+def _restore_stderr(stderr) -> None:
+    """Put back the stderr that `main` wrapped, after writing out what the wrapper held."""
+    try:
+        sys.stderr.flush()
+    except (OSError, ValueError):  # a closed or broken stderr: nothing more to say
+        pass
+    sys.stderr = stderr
+
+
 def _interrupted(exc: KeyboardInterrupt) -> int:
     """Remove temporary files, say which signal stopped the run; the exit status 128 + it."""
     remove_temporaries()
@@ -98,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI and exit: one line on stderr for every expected failure, no traceback."""
     _process_setup()
     interrupts.install()
+    stderr, sys.stderr = sys.stderr, interrupts.CasadiEchoFilter(sys.stderr)  # one line when stopped
     try:
         code = run(argv)
         interrupts.check()  # a signal CasADi swallowed still stops the run
@@ -128,4 +138,5 @@ def main(argv: list[str] | None = None) -> int:
             raise
     finally:
         remove_temporaries()
+        _restore_stderr(stderr)
     sys.exit(code)

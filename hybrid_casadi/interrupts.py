@@ -6,7 +6,9 @@ Ctrl-C alone cannot be relied on. `install` therefore sets Python handlers that 
 the signal (and raise `Interrupted` once, for the Python code between solves), and
 `check` re-raises it after every NLP solve and between batch cases: a run stops within
 one solve. The CLI turns `Interrupted` into exit status 128 + signal number (130 for
-SIGINT, 143 for SIGTERM) after removing temporary files.
+SIGINT, 143 for SIGTERM) after removing temporary files, and its stderr goes through
+`CasadiEchoFilter`, which drops CasADi's echo of the signal, so that an interrupted run
+says so in one line.
 """
 
 from __future__ import annotations
@@ -94,6 +96,64 @@ def check() -> None:
     """Raise `Interrupted` if a signal arrived (even one CasADi swallowed)."""
     if _RECEIVED:
         raise Interrupted(_RECEIVED[0])
+
+
+class CasadiEchoFilter:
+    r"""A text stream that passes everything to ``stream`` but CasADi's echo of a signal.
+
+    CasADi reports a ``KeyboardInterrupt`` that reached it inside IPOPT as a warning line,
+    ``CasADi - <date> <time> WARNING("KeyboardInterruptException") [<source>:<line>]``,
+    written to Python's ``sys.stderr`` in many small pieces; the run's own
+    "interrupted (SIGINT)" follows. Text that cannot start such a line is passed on at once
+    (error lines, progress bars' carriage returns); a CasADi line is held until its newline
+    and dropped if it is that echo. Other attributes are the stream's.
+
+    Examples
+    --------
+    >>> import io
+    >>> out = io.StringIO()
+    >>> err = CasadiEchoFilter(out)
+    >>> for piece in ['CasADi - ', '2026', '-12-21 16:59:54', ' WARNING("', 'KeyboardInterruptException',
+    ...               '") [', '.../casadi/interfaces/ipopt/ipopt_nlp.cpp:132', ']\n']:
+    ...     _ = err.write(piece)
+    >>> _ = err.write("interrupted (SIGINT)\n")
+    >>> _ = err.write("CasADi - 2026-12-21 WARNING('other')\n")
+    >>> print(out.getvalue(), end="")
+    interrupted (SIGINT)
+    CasADi - 2026-12-21 WARNING('other')
+    """
+
+    PREFIX = "CasADi - "
+    ECHO = 'WARNING("KeyboardInterruptException")'
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+        self._held = ""
+
+    def write(self, text: str) -> int:
+        line = self._held + text
+        if not (line.startswith(self.PREFIX) or self.PREFIX.startswith(line)):
+            self._held = ""
+            self._stream.write(line)
+            return len(text)
+        while "\n" in line:
+            head, line = line.split("\n", 1)
+            if self.ECHO not in head:
+                self._stream.write(head + "\n")
+            if line and not (line.startswith(self.PREFIX) or self.PREFIX.startswith(line)):
+                self._stream.write(line)
+                line = ""
+        self._held = line
+        return len(text)
+
+    def flush(self) -> None:
+        if self._held:
+            self._stream.write(self._held)
+            self._held = ""
+        self._stream.flush()
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
 
 
 @contextlib.contextmanager

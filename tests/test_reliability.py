@@ -394,7 +394,7 @@ def test_signal_stops_forward_with_130():
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130, err[-2000:]
-    assert outs == "" and "Traceback" not in err
+    assert outs == "" and err.strip() == "interrupted (SIGINT)", err[-2000:]  # not CasADi's echo
 
 
 def _signal_inside_a_c_call():
@@ -472,6 +472,28 @@ def test_signal_inside_a_serial_engine_task_stops_the_run(own_signal_handlers):
                                               [("a", ("a",)), ("b", ("b",)), ("c", ("c",))]):
             done.append((key, result))
     assert done == [("a", "a")]
+
+
+def test_casadi_echo_filter_passes_everything_but_the_echo_at_once():
+    import io
+
+    from hybrid_casadi.interrupts import CasadiEchoFilter
+
+    out = io.StringIO()
+    err = CasadiEchoFilter(out)
+    err.write("\r 40%|####      | 4/10")  # a progress bar: no newline, shown at once
+    assert out.getvalue() == "\r 40%|####      | 4/10"
+    err.write("C")  # could start a CasADi line: held ...
+    assert out.getvalue().endswith("4/10")
+    err.write("annot write out/x.json\n")  # ... until it cannot
+    assert out.getvalue() == "\r 40%|####      | 4/10Cannot write out/x.json\n"
+    err.write('CasADi - 2026-12-21 17:00:00 WARNING("KeyboardInterruptException") [ipopt_nlp.cpp:114]\nerror: ')
+    err.write("x\n")
+    assert out.getvalue().endswith("4/10Cannot write out/x.json\nerror: x\n")
+    err.write("CasADi - half a line")
+    err.flush()  # held text is written when the stream is flushed
+    assert out.getvalue().endswith("error: x\nCasADi - half a line")
+    assert err.encoding == out.encoding and not err.isatty()
 
 
 def test_a_plain_system_error_in_a_case_is_still_a_failed_case(monkeypatch, own_signal_handlers):
