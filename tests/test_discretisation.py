@@ -118,6 +118,7 @@ def test_estimate_is_cheap():
 
 
 # --------------------------------------------------------------------------- refinement
+@pytest.mark.slow  # 19 s: 320 intervals; the quick subset (-m "not slow") stays under 3 minutes
 def test_issue_case_refines_to_a_correct_tip():
     """Issue 15: 16 turns on 20 intervals were 'solved' 15 mm off. Refinement reaches the
     tolerance and the tip agrees with the shooting reference to it."""

@@ -59,7 +59,7 @@ def compare(prob, label, tol_ball=1e-6, tol_T=None):
 
 SLOW = pytest.mark.slow
 FIXED_POINT_CASES = [
-    pytest.param(LITERAL, 3.924, 4, "-y", id="literal-3.924-4--y"),
+    pytest.param(LITERAL, 3.924, 4, "-y", id="literal-3.924-4--y", marks=SLOW),  # paper-3.924 stays quick
     pytest.param(LITERAL, 13.734, 8, "+y", id="literal-13.734-8-+y", marks=SLOW),
     pytest.param(LITERAL, 0.0, 4, "+z", id="literal-0.0-4-+z", marks=SLOW),
     pytest.param(PAPER, 3.924, 4, "+y", id="paper-3.924-4-+y"),
