@@ -302,7 +302,7 @@ def plot(results: dict, out: str) -> None:
             bottom += v
         a.axhline(10.0, color="k", lw=0.8, ls=":", label="10 ms (100 steps/s)")
         a.set(xlabel="step", ylabel="time [ms]",
-              title=f"time per step (wall clock; load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)",
+              title=f"time per step, wall clock\n(load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)",
               ylim=(0, np.percentile(bottom, 90) * 1.3))
         a.legend(fontsize=7)
     fig.suptitle("resolved-rate control: sequential-model Jacobian (controller), coupled-model plant")
