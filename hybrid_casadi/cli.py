@@ -96,8 +96,8 @@ def _restore_stderr(stderr) -> None:
 
 
 def _interrupted(exc: KeyboardInterrupt) -> int:
-    """Remove temporary files, say which signal stopped the run; the exit status 128 + it."""
-    remove_temporaries()
+    """Say which signal stopped the run (`main` then removes temporary files); the exit
+    status, 128 + the signal number."""
     signum = getattr(exc, "signum", None) or interrupts.received() or int(signal.SIGINT)
     print(f"interrupted ({signal.Signals(signum).name})", file=sys.stderr)
     return 128 + signum
