@@ -131,19 +131,14 @@ class CasadiEchoFilter:
         self._held = ""
 
     def write(self, text: str) -> int:
-        line = self._held + text
-        if not (line.startswith(self.PREFIX) or self.PREFIX.startswith(line)):
-            self._held = ""
-            self._stream.write(line)
-            return len(text)
-        while "\n" in line:
-            head, line = line.split("\n", 1)
-            if self.ECHO not in head:
-                self._stream.write(head + "\n")
-            if line and not (line.startswith(self.PREFIX) or self.PREFIX.startswith(line)):
-                self._stream.write(line)
-                line = ""
-        self._held = line
+        *lines, rest = (self._held + text).split("\n")
+        for line in lines:  # complete lines: all but the echo
+            if not (line.startswith(self.PREFIX) and self.ECHO in line):
+                self._stream.write(line + "\n")
+        could_be_casadi = rest.startswith(self.PREFIX) or self.PREFIX.startswith(rest)
+        self._held = rest if could_be_casadi else ""
+        if not could_be_casadi:  # a progress bar, the start of an error line: at once
+            self._stream.write(rest)
         return len(text)
 
     def flush(self) -> None:
