@@ -346,7 +346,7 @@ def _report(args, ikm, snlp, prep, srep, pk, xfull, pt, st_, it_p, it_s, trips):
         if not (isinstance(r, dict) and r["ok"]):
             print(f"  direction {k}: {r}")
     worst = max((r["position_error"] for _, r in trips if isinstance(r, dict)), default=float("nan"))
-    print(f"  worst round-trip position error {1e3 * worst:.4f} mm")
+    print(f"  worst round-trip position error {worst:.2e} m")
 
 
 def _round_trip(problem, ikm, x, v):
