@@ -45,17 +45,13 @@ from hybrid_casadi import dexterity_search as ds
 from hybrid_casadi import ik as ikmod
 from hybrid_casadi.nlp import HybridStructure, structure_for
 from hybrid_casadi.problem import load_problem
-from hybrid_casadi.rotations import quat_to_rot_np
+from hybrid_casadi.rotations import quat_mul, quat_to_rot_np
 from hybrid_casadi.solve import CompiledNLP, ipopt_options
 from hybrid_casadi.statics import _solve_tube_alone, forward_result, get_model
 
 ROOT = Path(__file__).resolve().parents[1]
 FREE = "tension,rotation,magnet-direction,magnet-position,insertion"
 TARGET = np.array([0.025, 0.0, 0.110])
-
-
-def _qmul(a, b):
-    return np.array([a[0] * b[0] - a[1:] @ b[1:], *(a[0] * b[1:] + b[0] * a[1:] + np.cross(a[1:], b[1:]))])
 
 
 def tube_table(problem, tensions, rotations):
@@ -79,7 +75,8 @@ def tube_table(problem, tensions, rotations):
             qz_inv = np.array([math.cos(phi / 2), 0.0, 0.0, -math.sin(phi / 2)])
             Rz_inv = quat_to_rot_np(qz_inv)
             loc_p = Rz_inv @ node_p / L
-            loc_q = np.stack([_qmul(qz_inv, node_q[:, j]) for j in range(node_q.shape[1])], axis=1)
+            loc_q = np.stack([np.asarray(quat_mul(qz_inv, node_q[:, j])).ravel() for j in range(node_q.shape[1])],
+                             axis=1)
             if out is None:
                 out = np.zeros((len(tensions), len(rotations), 7 * node_p.shape[1]))
             out[k, a] = np.concatenate([loc_p, loc_q]).T.ravel()  # node by node (p/L, q)
@@ -133,8 +130,6 @@ def surrogate_nlp(ikm, table, tensions, rotations, poly=None):
     c, s = ca.cos(phi), ca.sin(phi)
     Rz = ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
     qz = ca.vertcat(ca.cos(phi / 2), 0, 0, ca.sin(phi / 2))
-    from hybrid_casadi.rotations import quat_mul
-
     states = []
     for j in range(n):
         lp, lq = local[7 * j:7 * j + 3], local[7 * j + 3:7 * j + 7]
@@ -229,9 +224,8 @@ def main() -> None:
     # the surrogate's start: the package's solution, its multipliers of the kept rows
     srep = type(rep0)(x=rep0.x[index], lam_g=rep0.lam_g[keep], lam_x=rep0.lam_x[index], f=rep0.f, success=True,
                       status="start", iterations=0, seconds=0.0, max_violation=0.0)
-    prep = rep0
     ig = ikm.par.slice("ik_goal_direction").start
-    pt, st_, it_p, it_s, trips = [], [], [], [], []
+
     class Surrogate:  # what `ik._direction_path` needs of an IK model, for the surrogate NLP
         par, nlp = ikm.par, snlp
 
@@ -257,35 +251,29 @@ def main() -> None:
 
     counted("package", ikm.nlp)
     counted("surrogate", snlp)
-    srep0 = srep
-    for rnd in range(2):  # the second round is timed: the first builds the solvers
-        if rnd == 1:
-            pt, st_, it_p, it_s, trips = [], [], [], [], []
-            solves.update({"package": [0, 0, 0.0], "surrogate": [0, 0, 0.0]})
-        prep, srep = rep0, srep0
-        _circle(args, ikm, snlp, Surrogate, problem, p0, ig, dirs, lbx, ubx, slbx, subx, index, states,
-                prep, srep, pt, st_, it_p, it_s, trips)
-    prep_last, srep_last = _LAST
-    prep, srep = prep_last, srep_last
+    for _ in range(2):  # the second pass is timed: the first builds the solvers
+        pt, st_, it_p, it_s, trips = [], [], [], [], []
+        solves.update({"package": [0, 0, 0.0], "surrogate": [0, 0, 0.0]})
+        prep, srep_end = _circle(args, ikm, Surrogate, problem, p0, ig, dirs, (lbx, ubx), (slbx, subx), index,
+                                 states, rep0, srep, (pt, st_, it_p, it_s, trips))
+    srep = srep_end
     for name, (ns, ni, sec) in solves.items():
         print(f"{name}: {ns} IPOPT solves, {ni} iterations, {1e3 * sec / max(ni, 1):.2f} ms an iteration")
     xfull = np.array(prep.x)
     xfull[index] = srep.x
-    _report(args, ikm, snlp, prep, srep, pk_last(p0, ig, dirs), xfull, pt, st_, it_p, it_s, trips)
-
-
-_LAST: list = [None, None]
-
-
-def pk_last(p0, ig, dirs):
     pk = np.array(p0, float)
     pk[ig:ig + 3] = dirs[-1]
-    return pk
+    _report(ikm, snlp, prep, srep, pk, xfull, pt, st_, it_p, it_s, trips)
 
 
-def _circle(args, ikm, snlp, Surrogate, problem, p0, ig, dirs, lbx, ubx, slbx, subx, index, states,
-            prep, srep, pt, st_, it_p, it_s, trips):
-    """One pass along the circle, both NLPs step by step."""
+def _circle(args, ikm, Surrogate, problem, p0, ig, dirs, bounds, surrogate_bounds, index, states,
+            prep, srep, out):
+    """One pass along the circle from (prep, srep), both NLPs step by step; the timings go to
+    ``out`` = (package times, surrogate times, their iterations, round trips). Returns the last
+    converged (package, surrogate) reports."""
+    lbx, ubx = bounds
+    slbx, subx = surrogate_bounds
+    pt, st_, it_p, it_s, trips = out
     for k in range(1, args.directions):
         pk = np.array(p0, float)
         pk[ig:ig + 3] = dirs[k]
@@ -319,10 +307,10 @@ def _circle(args, ikm, snlp, Surrogate, problem, p0, ig, dirs, lbx, ubx, slbx, s
         xs = np.array(prep.x)
         xs[index] = snew.x
         trips.append((k, _round_trip(problem, ikm, xs, dirs[k])))
-    _LAST[0], _LAST[1] = prep, srep
+    return prep, srep
 
 
-def _report(args, ikm, snlp, prep, srep, pk, xfull, pt, st_, it_p, it_s, trips):
+def _report(ikm, snlp, prep, srep, pk, xfull, pt, st_, it_p, it_s, trips):
     for name, t, it in (("package", pt, it_p), ("surrogate", st_, it_s)):
         print(f"{name}: {len(t)} warm steps, median {1e3 * statistics.median(t):.1f} ms, "
               f"{len(t) / sum(t):.1f} per s, iterations median {statistics.median(it):.0f}; "
