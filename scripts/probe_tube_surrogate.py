@@ -12,9 +12,11 @@ on the IK's grid, solved in the base frame on a (tension, rotation) grid, and ei
 interpolated by cubic B-splines (CasADi `interpolant`) or, with ``--poly D_TAU D_PHI``, fitted
 by Chebyshev polynomials of the tension times a Fourier series of the rotation (least squares
 on Chebyshev points; its error checked at points between the samples); rotated about z by
-the rotation and moved by the insertion. The outer NLP keeps everything else of the IK (the
-chain's equilibrium rows, the goal objective, the proximal term, the magnet's region and
-keep-outs, the lean Hessian of the warm steps).
+the rotation and moved by the insertion. The fit is substituted into the rows, or with
+``--lifted`` the node states stay unknowns tied to it by rows X - S = 0 (then the warm steps'
+lean Hessian leaves out the field's curvature only, as in the package's NLP). The outer NLP
+keeps everything else of the IK (the chain's equilibrium rows, the goal objective, the
+proximal term, the magnet's region and keep-outs, the lean Hessian of the warm steps).
 
 From the package IK's solution at the first direction, each next direction of the
 24-direction front circle at (25, 0, 110) mm is one warm continuation step
@@ -27,7 +29,7 @@ the warm steps' median and rate, one evaluation of the constraint Jacobian and o
 Hessian, and the round trips.
 
     PYTHONPATH=. python scripts/probe_tube_surrogate.py [--tensions 25] [--rotations 24]
-        [--poly 16 4] [--directions 24] [--no-exact-retry] [--verbose]
+        [--poly 16 4] [--lifted] [--own-start] [--directions 24] [--no-exact-retry] [--verbose]
 """
 
 from __future__ import annotations
@@ -105,9 +107,11 @@ def polynomial_fit(table, tensions, turn, tmax, d_tau, d_phi):
     return coef
 
 
-def surrogate_nlp(ikm, table, tensions, rotations, poly=None):
+def surrogate_nlp(ikm, table, tensions, rotations, poly=None, lifted=False):
     """The package IK NLP with the tube's rows dropped and its node states replaced by the table
-    (B-splines), or by ``poly`` = (coefficients, tmax, d_tau, d_phi) of `polynomial_fit`."""
+    (B-splines), or by ``poly`` = (coefficients, tmax, d_tau, d_phi) of `polynomial_fit`; ``lifted``:
+    the node states stay unknowns with rows X - S = 0 (so the lean Hessian leaves out the field's
+    curvature only, as in the package's NLP, and keeps the fit's)."""
     d = ikm.nlp._nlp
     x, p, f, g = d["x"], d["p"], d["f"], d["g"]
     var = ikm.var
@@ -141,12 +145,19 @@ def surrogate_nlp(ikm, table, tensions, rotations, poly=None):
     neq = ca.vertcat(*ikm.mech.eq).numel()
     ny = ikm.mech.tube_vector().numel()
     keep = np.r_[nc:nc + neq, nc + neq + ny:g.numel()]
-    g2 = ca.substitute(g[keep.tolist()], X, sub)
-    f2 = ca.substitute(f, X, sub)
-    outer = [b for b in var.blocks if not b.startswith("tube_") and b != "ik_lambda_tube"]
+    if lifted:  # the node states stay unknowns, tied to the fit by rows X - S(tau, phi, ins) = 0
+        outer = [b for b in var.blocks if (not b.startswith("tube_") or b == "tube_X") and b != "ik_lambda_tube"]
+        g2 = ca.vertcat(X - sub, g[keep.tolist()])
+        f2 = f
+        lbg = np.concatenate([np.zeros(X.numel()), ikm.nlp.lbg[keep]])
+        ubg = np.concatenate([np.zeros(X.numel()), ikm.nlp.ubg[keep]])
+    else:
+        outer = [b for b in var.blocks if not b.startswith("tube_") and b != "ik_lambda_tube"]
+        g2 = ca.substitute(g[keep.tolist()], X, sub)
+        f2 = ca.substitute(f, X, sub)
+        lbg, ubg = ikm.nlp.lbg[keep], ikm.nlp.ubg[keep]
     x2 = ca.vertcat(*[x[var.slice(b)] for b in outer])
     assert not ca.depends_on(g2, ca.vertcat(*[x[var.slice(b)] for b in var.blocks if b not in outer]))
-    lbg, ubg = ikm.nlp.lbg[keep], ikm.nlp.ubg[keep]
     mdir = x[var.slice("ik_magnet_direction")]
     n_eq = int(np.sum(ubg == lbg))
     field = np.unique(np.asarray(ca.jacobian_sparsity(g2[:n_eq], mdir).row(), dtype=int))
@@ -164,6 +175,10 @@ def main() -> None:
     ap.add_argument("--verbose", action="store_true")
     ap.add_argument("--no-exact-retry", action="store_true",
                     help="no retry of a failed lean step with the exact Hessian (`ik.EXACT_RETRY`), both NLPs")
+    ap.add_argument("--lifted", action="store_true", help="the node states as unknowns tied to the fit by rows")
+    ap.add_argument("--own-start", action="store_true",
+                    help="start the surrogate's path from its own solution at the first direction (solved warm "
+                         "from the package's point) instead of the package's point itself")
     ap.add_argument("--poly", type=int, nargs=2, metavar=("D_TAU", "D_PHI"),
                     help="a Chebyshev x Fourier fit of these degrees instead of B-splines")
     args = ap.parse_args()
@@ -216,13 +231,14 @@ def main() -> None:
               f"largest error between the samples {err:.1e} (scaled by L: {err * problem.tube.length:.1e} m)")
         poly = (coef, tmax, *args.poly)
     t0 = time.perf_counter()
-    snlp, index, keep, states = surrogate_nlp(ikm, table, tensions, rotations, poly)
+    snlp, index, keep, states = surrogate_nlp(ikm, table, tensions, rotations, poly, args.lifted)
     print(f"surrogate NLP: {snlp.nx} unknowns, {snlp.ng} rows (package: {ikm.nlp.nx}, {ikm.nlp.ng}); "
           f"built in {time.perf_counter() - t0:.1f} s")
     slbx, subx = lbx[index], ubx[index]
     slbx[0], subx[0] = 0.0, tmax  # tension within the table
     # the surrogate's start: the package's solution, its multipliers of the kept rows
-    srep = type(rep0)(x=rep0.x[index], lam_g=rep0.lam_g[keep], lam_x=rep0.lam_x[index], f=rep0.f, success=True,
+    lam0 = np.concatenate([np.zeros(snlp.ng - keep.size), rep0.lam_g[keep]])  # the fit's rows (lifted) first
+    srep = type(rep0)(x=rep0.x[index], lam_g=lam0, lam_x=rep0.lam_x[index], f=rep0.f, success=True,
                       status="start", iterations=0, seconds=0.0, max_violation=0.0)
     ig = ikm.par.slice("ik_goal_direction").start
 
@@ -249,6 +265,12 @@ def main() -> None:
             return rep
         nlp.solve = solve
 
+    if args.own_start:  # the surrogate's own solution at direction 0, from the mapped point
+        own = snlp.solve(srep.x, ikm.anchored(p0, rep0.x), slbx, subx, lam_g0=srep.lam_g, lam_x0=srep.lam_x,
+                         capped=False)
+        print(f"surrogate's own start at direction 0: {own.status}, {own.iterations} iterations")
+        if own.success:
+            srep = own
     counted("package", ikm.nlp)
     counted("surrogate", snlp)
     for _ in range(2):  # the second pass is timed: the first builds the solvers
