@@ -38,6 +38,7 @@ import argparse
 import math
 import statistics
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import casadi as ca
@@ -47,7 +48,7 @@ from hybrid_casadi import dexterity_search as ds
 from hybrid_casadi import ik as ikmod
 from hybrid_casadi.nlp import HybridStructure, structure_for
 from hybrid_casadi.problem import load_problem
-from hybrid_casadi.rotations import quat_mul, quat_to_rot_np
+from hybrid_casadi.rotations import quat_mul, quat_to_rot, rot_z_np
 from hybrid_casadi.solve import CompiledNLP, ipopt_options
 from hybrid_casadi.statics import _solve_tube_alone, forward_result, get_model
 
@@ -58,25 +59,23 @@ TARGET = np.array([0.025, 0.0, 0.110])
 
 def tube_table(problem, tensions, rotations):
     """Tube node states 1..n in the base frame (p / L, q) on the IK's grid, (len(tensions), len(rotations), 7 n)."""
-    from dataclasses import replace
-
     L = problem.tube.length
+    at_origin = replace(problem, tube=replace(problem.tube, base_position=(0.0, 0.0, 0.0)))
+    # the tube alone on the IK's grid (the sequential model's: the ball stations are nodes); the
+    # grid does not depend on the tension or the rotation
+    structure, nodes_s = structure_for(at_origin, "sequential")
+    opts = problem.solver
+    tube_fm = get_model(HybridStructure(structure.tube, "tube"), opts.tolerance, opts.max_iterations)
     out = None
     for a, phi in enumerate(rotations):
         for k, tau in enumerate(tensions):
-            prob = ikmod.with_inputs(problem, [float(tau)], float(phi), np.asarray(problem.magnet.direction, float))
-            prob = replace(prob, tube=replace(prob.tube, base_position=(0.0, 0.0, 0.0)))
-            # the tube alone on the IK's grid (the sequential model's: the ball stations are nodes)
-            structure, nodes_s = structure_for(prob, "sequential")
-            opts = prob.solver
-            tube_fm = get_model(HybridStructure(structure.tube, "tube"), opts.tolerance, opts.max_iterations)
+            prob = ikmod.with_inputs(at_origin, [float(tau)], float(phi), np.asarray(problem.magnet.direction, float))
             rep, p = _solve_tube_alone(prob, tube_fm, nodes_s, True)
             assert rep.success, (tau, phi, rep.status)
             ev = tube_fm.evaluate(rep.x, p)
             node_p, node_q = ev["node_p"][:, 1:], ev["node_q"][:, 1:]
             qz_inv = np.array([math.cos(phi / 2), 0.0, 0.0, -math.sin(phi / 2)])
-            Rz_inv = quat_to_rot_np(qz_inv)
-            loc_p = Rz_inv @ node_p / L
+            loc_p = rot_z_np(-phi) @ node_p / L
             loc_q = np.stack([np.asarray(quat_mul(qz_inv, node_q[:, j])).ravel() for j in range(node_q.shape[1])],
                              axis=1)
             if out is None:
@@ -131,9 +130,8 @@ def surrogate_nlp(ikm, table, tensions, rotations, poly=None, lifted=False):
         coef, tmax, d_tau, d_phi = poly
         local = ca.mtimes(ca.DM(coef.T), ca.vertcat(*_basis(tau, phi, tmax, d_tau, d_phi, ca)))
     base_p = p[ikm.par.slice("ik_base_position")]
-    c, s = ca.cos(phi), ca.sin(phi)
-    Rz = ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
     qz = ca.vertcat(ca.cos(phi / 2), 0, 0, ca.sin(phi / 2))
+    Rz = quat_to_rot(qz)
     states = []
     for j in range(n):
         lp, lq = local[7 * j:7 * j + 3], local[7 * j + 3:7 * j + 7]
@@ -372,7 +370,7 @@ def _round_trip(problem, ikm, x, v):
     tip = np.asarray(r["tip"])
     pe = float(np.linalg.norm(tip - TARGET))
     de = math.acos(max(-1.0, min(1.0, float(np.dot(r["tip_direction"], v)))))
-    return {"ok": r["status"] == "solved" and r["stable"] and pe < 1e-4 and de < math.radians(0.5),
+    return {"ok": r["status"] == "solved" and r["stable"] and pe < ikmod.POSITION_TOL and de < ikmod.DIRECTION_TOL,
             "position_error": pe, "direction_error_deg": math.degrees(de), "stable": r["stable"]}
 
 
