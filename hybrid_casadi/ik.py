@@ -47,6 +47,7 @@ import casadi as ca
 import numpy as np
 
 from . import closedform as cf
+from . import tube_fit
 from .nlp import HybridStructure, Mechanics, chain_parameters, structure_for
 from .packing import Pack
 from .params import Problem
@@ -85,6 +86,15 @@ conditions, hence the points accepted, are unchanged. A step that fails is halve
 iterations, the same solutions to 4e-7 (scaled variables); `scripts/bench_ik.py --circle 24`:
 warm solves' median 46 against 79 ms (2026-12-20). Not for cold solves (no met goal, the
 multipliers are not small: 2.7 times the iterations, docs/performance.md)."""
+TUBE_FIT = True
+"""The sequential IK of a one-tendon tube carries the tube as a fit of the tension and the
+rotation (`hybrid_casadi.tube_fit`: node states tied to it by 7 n rows) instead of the tube's
+equilibrium rows (1080 of 1266 KKT rows on the paper robot's 10-interval grid), when the
+fit's error at its check points is within `tube_fit.FIT_TOLERANCE`. The fit costs 165 tube
+solves per grid (once per process and structure); the answers are still judged by the round
+trip on the tube's own equations. docs/performance.md, 'The sequential IK on a fitted tube'."""
+FIT_IDLE_BLOCKS = ("tube_Y", "tube_W")
+"""The tube's stage unknowns, in no row of a fitted-tube IK (fixed at zero by its bounds)."""
 
 
 def parse_free(free=None, place_magnet: bool = False) -> frozenset[str]:
@@ -150,6 +160,7 @@ class IKStructure:
     keepout_sphere: bool
     insertion: bool = False
     clearance: bool = False  # the body-aware keep-out (with place_magnet)
+    tube_fit: bool = False  # the sequential tube as a fit of (tension, rotation) (`tube_fit`, `TUBE_FIT`)
 
 
 class IKModel:
@@ -188,6 +199,14 @@ class IKModel:
             lag = (mech.energy_tube + mech.energy_chain) / e_ref + ca.dot(lam, h)
             kkt = ca.gradient(lag, ca.vertcat(y, z))
             g_eq = [h, kkt]
+        elif st.tube_fit:  # the tube's node states tied to its fit; its stage unknowns are fixed
+            n_fit = 7 * hs.tube.intervals
+            fit_coef = ca.reshape(par.add("ik_tube_fit", tube_fit.basis_size() * n_fit), tube_fit.basis_size(), n_fit)
+            fitted = tube_fit.fitted_node_states(fit_coef, tension[0], phi, base_p, hs.tube.intervals,
+                                                 par.add("ik_tube_fit_range", 1))
+            mu = var.add("ik_mu_chain", eq.numel())
+            kkt = ca.gradient(mech.energy_chain / e_ref + ca.dot(mu, eq), z)
+            g_eq = [ca.vec(tube.X) - fitted, eq, kkt]
         else:
             lam_t = var.add("ik_lambda_tube", c.numel())
             mu = var.add("ik_mu_chain", eq.numel())
@@ -248,6 +267,9 @@ class IKModel:
         geq = ca.vertcat(*g_eq)
         gin = ca.vertcat(*g_in) if g_in else ca.SX(0, 1)
         g = ca.vertcat(geq, gin)
+        if st.tube_fit:  # the stage unknowns are in no row: fixed (`bounds`), IPOPT drops them
+            idle = ca.vertcat(*[var.vector[var.slice(b)] for b in FIT_IDLE_BLOCKS])
+            assert not ca.depends_on(ca.vertcat(f, g), idle)
         lbg = np.zeros(g.numel())
         ubg = np.concatenate([np.zeros(geq.numel()), np.full(gin.numel(), np.inf)])
         self.var, self.par = var, par
@@ -283,6 +305,9 @@ class IKModel:
             L, dmax = problem.tube.length, problem.ik.magnet_max_distance
             lo["ik_magnet_position"] = (np.asarray(goal) - dmax) / L
             hi["ik_magnet_position"] = (np.asarray(goal) + dmax) / L
+        if self.structure.tube_fit:
+            for b in FIT_IDLE_BLOCKS:
+                lo[b] = hi[b] = np.zeros(self.var.blocks[b][1])
         return self.var.pack(lo, default=-np.inf), self.var.pack(hi, default=np.inf)
 
     def parameters(self, problem: Problem, nodes_s, goal, goal_dir) -> np.ndarray:
@@ -307,6 +332,12 @@ class IKModel:
                                   ik.magnet_clearance + 0.5 * problem.tube.outer_diameter + h,
                                   ik.magnet_clearance + 0.5 * problem.chain.ball_diameter]
         values["ik_prox_weight"] = [0.0]  # on in warm continuation steps only (`anchored`)
+        if self.structure.tube_fit:
+            fit = tube_fit.fit_for(problem, self.structure.hybrid, nodes_s)
+            if fit is None:
+                raise RuntimeError("the tube fit of this structure cannot serve this problem")
+            values["ik_tube_fit"] = fit.coefficients.T  # packed column-major: (basis, 7 n)
+            values["ik_tube_fit_range"] = [fit.max_tension]
         return self.par.pack(values)
 
     def anchored(self, p, x, weight: float = PROX_WEIGHT) -> np.ndarray:
@@ -324,9 +355,10 @@ def ik_structure(problem: Problem, model: str, place_magnet: bool,
                  insertion: bool = False) -> tuple[IKStructure, np.ndarray]:
     hs, nodes_s = structure_for(problem, model)
     ik = problem.ik
+    fitted = TUBE_FIT and tube_fit.fit_for(problem, hs, nodes_s) is not None
     return IKStructure(hs, place_magnet, ik.regularization, ik.keepout_normal is not None,
                        ik.keepout_sphere_center is not None and ik.keepout_sphere_radius > 0,
-                       insertion, place_magnet), nodes_s
+                       insertion, place_magnet, fitted), nodes_s
 
 
 def get_ik_model(st: IKStructure, problem: Problem) -> IKModel:
@@ -1102,7 +1134,11 @@ def _round_trip(found: Problem, model: str, ikm: IKModel, sol: dict) -> dict:
     fm = get_model(st, found.solver.tolerance, found.solver.max_iterations)
     p = fm.parameters(found, nodes_s)
     values = {k: v for k, v in sol.items() if k in fm.var.blocks}
-    if model == "sequential":
+    if model == "sequential" and "ik_lambda_tube" not in sol:
+        # the IK carried a fit of the tube (`TUBE_FIT`): its stage states and multipliers from
+        # the tube alone
+        values.update(_tube_alone_state(found, st, nodes_s))
+    elif model == "sequential":
         values["tube_lam"] = sol["ik_lambda_tube"]
     x0 = fm.var.pack(values)
     # multipliers of the IK's equilibrium conditions are those of the forward problem
@@ -1112,7 +1148,7 @@ def _round_trip(found: Problem, model: str, ikm: IKModel, sol: dict) -> dict:
         lam[:n_c] = sol["ik_lambda"][:n_c]
         lam[fm.eq_rows] = sol["ik_lambda"][n_c:]
     else:
-        lam[:n_c] = sol["ik_lambda_tube"]
+        lam[:n_c] = values.get("tube_lam", 0.0)
         lam[fm.eq_rows] = sol["ik_mu_chain"]
     t0 = time.perf_counter()
     rep = fm.nlp.solve(x0, p, lam_g0=lam)
@@ -1120,3 +1156,16 @@ def _round_trip(found: Problem, model: str, ikm: IKModel, sol: dict) -> dict:
         rep = fm.nlp.solve(x0, p)
     fm.judge(rep, p)
     return result_object(found, model, fm, rep, p, nodes_s, time.perf_counter() - t0)
+
+
+def _tube_alone_state(found: Problem, st: HybridStructure, nodes_s) -> dict:
+    """The tube solved alone at the found inputs (`statics`; warm from its last solve): its
+    variable blocks and, as ``tube_lam``, its multipliers. Empty when that solve fails (the
+    round trip then starts from the IK's node states alone)."""
+    from .statics import _solve_tube_alone
+
+    tube_fm = get_model(HybridStructure(st.tube, "tube"), found.solver.tolerance, found.solver.max_iterations)
+    rep, _ = _solve_tube_alone(found, tube_fm, nodes_s, True)
+    if not rep.success:
+        return {}
+    return tube_fm.var.unpack(rep.x) | {"tube_lam": np.asarray(rep.lam_g, float)}

@@ -15,10 +15,14 @@ Per model (sequential, coupled):
   seeded coupled homotopy's stages (held and released magnet, from the sequential circle's
   entry) and the cold ones timed apart, per model (a coupled circle solves its sequential
   seed circle first), the circle's wall time and met count; run twice from cleared
-  caches, the warm steps with the exact Hessian (the baseline) and with the lean one
-  (`ik.LEAN_WARM_HESSIAN`), and the ratio of the warm medians.
+  caches, first a baseline with one switch of `hybrid_casadi.ik` off (``--against``:
+  ``full-tube``, the default, the sequential IK on the tube's equilibrium rows instead of its
+  fit, `ik.TUBE_FIT`; ``exact-hessian``, the warm steps with the exact Hessian instead of the
+  lean one, `ik.LEAN_WARM_HESSIAN`), then the package's settings, and the ratios; each
+  solves the circle twice, the second time with the NLPs built (a workspace worker's case).
 
     python scripts/bench_ik.py [--models sequential,coupled] [--goals 20] [--path 30] [--circle K]
+        [--against full-tube|exact-hessian]
 """
 
 from __future__ import annotations
@@ -119,21 +123,44 @@ def bench(problem, model, n_goals, n_path, seed):
     print(f"  goal >= 20 warm solves/s: {'met' if rate >= 20 else 'NOT met'} ({rate:.1f})")
 
 
-def bench_circle(model: str, K: int, field: str = "exact", nodes: int = 10) -> None:
-    """The circle search with the lean warm-step Hessian (`ik.LEAN_WARM_HESSIAN`) against the
-    exact one, run first in the same process from cleared caches (`_circle_run`)."""
-    from hybrid_casadi import ik as ikmod
-    from hybrid_casadi import statics
+BASELINES = {
+    "full-tube": ("TUBE_FIT", "the tube's equilibrium rows in the sequential IK", "the fitted tube"),
+    "exact-hessian": ("LEAN_WARM_HESSIAN", "the exact Hessian in the warm steps", "the lean Hessian"),
+}
+"""``--against``: the `hybrid_casadi.ik` switch the baseline run turns off, and the two labels."""
 
-    medians = {}
-    for lean in (False, True):
-        ikmod._CACHE.clear()
-        statics._CACHE.clear()
-        ikmod.LEAN_WARM_HESSIAN = lean
-        print(f"--- warm steps with the {'lean' if lean else 'exact'} Hessian")
-        medians[lean] = _circle_run(model, K, field, nodes)
-    if medians[False] and medians[True]:
-        print(f"  lean / exact, warm IK solve median: {medians[True] / medians[False]:.2f}")
+
+def bench_circle(model: str, K: int, field: str = "exact", nodes: int = 10, against: str = "full-tube") -> dict:
+    """The circle search with the package's settings against a baseline with one switch off
+    (``against``, `BASELINES`: the sequential IK on the tube's own rows instead of its fit,
+    `ik.TUBE_FIT`, or the warm steps with the exact Hessian, `ik.LEAN_WARM_HESSIAN`), the
+    baseline first, both in the same process from cleared caches (`_circle_run`). Returns
+    the two runs' summaries."""
+    from hybrid_casadi import ik as ikmod
+    from hybrid_casadi import mech_workspace, statics, tube_fit
+
+    switch, off_label, on_label = BASELINES[against]
+    default = getattr(ikmod, switch)
+    runs = {}
+    try:
+        for on in (False, True):
+            ikmod._CACHE.clear()
+            statics._CACHE.clear()
+            tube_fit._FITS.clear()
+            setattr(ikmod, switch, on)
+            for rnd in ("first circle: builds included", "the same circle again: caches warm"):
+                print(f"--- {on_label if on else off_label}; {rnd}")
+                mech_workspace._reset_warm_state()  # as between a worker's tasks
+                runs[on, rnd[:5]] = _circle_run(model, K, field, nodes)
+    finally:
+        setattr(ikmod, switch, default)
+    for rnd in ("first", "the s"):
+        off, on = runs[False, rnd], runs[True, rnd]
+        if off["warm_median"] and on["warm_median"]:
+            print(f"  {on_label} / baseline, {'first circle' if rnd == 'first' else 'again'}: warm IK solve median "
+                  f"{on['warm_median'] / off['warm_median']:.2f}, warm rate {on['warm_rate'] / off['warm_rate']:.2f}x, "
+                  f"circle wall time {on['wall'] / off['wall']:.2f}")
+    return runs
 
 
 def _circle_run(model: str, K: int, field: str, nodes: int) -> float | None:
@@ -187,11 +214,11 @@ def _circle_run(model: str, K: int, field: str, nodes: int) -> float | None:
               f"{1e3 * statistics.median(t):.0f} ms, total {sum(t):.1f} s -> {len(t) / sum(t):.1f} per s")
     warm = times.get((model, "warm"))
     if not warm:
-        return None
+        return {"wall": wall, "met": met, "warm_median": None, "warm_rate": None}
     rate = len(warm) / sum(warm)
     print(f"  goal >= 20 warm IK solves/s ({model} continuation steps): {'met' if rate >= 20 else 'NOT met'} "
           f"({rate:.1f})")
-    return statistics.median(warm)
+    return {"wall": wall, "met": met, "warm_median": statistics.median(warm), "warm_rate": rate}
 
 
 def main(argv=None):
@@ -203,10 +230,12 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--circle", type=int, default=0, metavar="K", help="benchmark the dexterity continuation")
     ap.add_argument("--field", default="exact", choices=("exact", "dipole"), help="with --circle")
+    ap.add_argument("--against", default="full-tube", choices=sorted(BASELINES),
+                    help="with --circle: the baseline run's switch (default: the tube's rows instead of its fit)")
     args = ap.parse_args(argv)
     if args.circle:
         for model in [m.strip() for m in args.models.split(",") if m.strip()]:
-            bench_circle(model, args.circle, args.field)
+            bench_circle(model, args.circle, args.field, against=args.against)
         return
     problem = load_problem(args.problem)
     problem = replace(problem, solver=replace(problem.solver, nodes=20))

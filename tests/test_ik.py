@@ -215,7 +215,7 @@ def test_field_rows_are_the_stationarity_rows_the_magnet_moves(model, field):
     reference = np.flatnonzero(moved[:n_eq - 1])  # the last equality row: |m|^2 = 1
     np.testing.assert_array_equal(ikm.field_rows, reference)
     assert ikm.nlp.lean_rows is not None and np.array_equal(ikm.nlp.lean_rows, ikm.field_rows)
-    assert 0 < reference.size < n_eq / 4
+    assert 0 < reference.size < n_eq / (2 if ikm.structure.tube_fit else 4)  # the fitted tube has no rows of its own
 
 
 @pytest.mark.parametrize("model", ["sequential", "coupled"])
