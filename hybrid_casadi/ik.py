@@ -86,15 +86,9 @@ conditions, hence the points accepted, are unchanged. A step that fails is halve
 iterations, the same solutions to 4e-7 (scaled variables); `scripts/bench_ik.py --circle 24`:
 warm solves' median 46 against 79 ms (2026-12-20). Not for cold solves (no met goal, the
 multipliers are not small: 2.7 times the iterations, docs/performance.md)."""
-TUBE_FIT = True
-"""The sequential IK of a one-tendon tube carries the tube as a fit of the tension and the
-rotation (`hybrid_casadi.tube_fit`: node states tied to it by 7 n rows) instead of the tube's
-equilibrium rows (1080 of 1266 KKT rows on the paper robot's 10-interval grid), when the
-fit's error at its check points is within `tube_fit.FIT_TOLERANCE`. The fit costs 165 tube
-solves per grid (once per process and structure); the answers are still judged by the round
-trip on the tube's own equations. docs/performance.md, 'The sequential IK on a fitted tube'."""
 FIT_IDLE_BLOCKS = ("tube_Y", "tube_W")
-"""The tube's stage unknowns, in no row of a fitted-tube IK (fixed at zero by its bounds)."""
+"""The tube's stage unknowns, in no row of a fitted-tube IK: left out of IPOPT's problem
+(`solve.CompiledNLP`'s ``idle``; 0 in its answers, and fixed at 0 by its bounds)."""
 
 
 def parse_free(free=None, place_magnet: bool = False) -> frozenset[str]:
@@ -160,7 +154,7 @@ class IKStructure:
     keepout_sphere: bool
     insertion: bool = False
     clearance: bool = False  # the body-aware keep-out (with place_magnet)
-    tube_fit: bool = False  # the sequential tube as a fit of (tension, rotation) (`tube_fit`, `TUBE_FIT`)
+    tube_fit: bool = False  # the sequential tube as a fit of (tension, rotation) (`ik.tube_fit`)
 
 
 class IKModel:
@@ -267,9 +261,9 @@ class IKModel:
         geq = ca.vertcat(*g_eq)
         gin = ca.vertcat(*g_in) if g_in else ca.SX(0, 1)
         g = ca.vertcat(geq, gin)
-        if st.tube_fit:  # the stage unknowns are in no row: fixed (`bounds`), IPOPT drops them
-            idle = ca.vertcat(*[var.vector[var.slice(b)] for b in FIT_IDLE_BLOCKS])
-            assert not ca.depends_on(ca.vertcat(f, g), idle)
+        idle_index = None  # with the fitted tube its stage unknowns are in no row: out of IPOPT's problem
+        if st.tube_fit:
+            idle_index = np.concatenate([np.arange(var.size)[var.slice(b)] for b in FIT_IDLE_BLOCKS])
         lbg = np.zeros(g.numel())
         ubg = np.concatenate([np.zeros(geq.numel()), np.full(gin.numel(), np.inf)])
         self.var, self.par = var, par
@@ -279,7 +273,8 @@ class IKModel:
         # capped=False and keeps the full limit
         self.nlp = CompiledNLP(var.vector, par.vector, f, g, lbg, ubg, ipopt_options(tol, max_iter),
                                warm_max_iter=PATH_MAX_ITER,
-                               lean_rows=self.field_rows if LEAN_WARM_HESSIAN else None)
+                               lean_rows=self.field_rows if LEAN_WARM_HESSIAN else None,
+                               idle=idle_index)
         self.field_at_tip = ca.Function("field_tip", [var.vector, par.vector], [mech.field_at_tip])
         self.tip_function = ca.Function("tip", [var.vector, par.vector], [tip, tip_dir])
         self.last = None
@@ -355,7 +350,10 @@ def ik_structure(problem: Problem, model: str, place_magnet: bool,
                  insertion: bool = False) -> tuple[IKStructure, np.ndarray]:
     hs, nodes_s = structure_for(problem, model)
     ik = problem.ik
-    fitted = TUBE_FIT and tube_fit.fit_for(problem, hs, nodes_s) is not None
+    # ``ik.tube_fit``: the sequential IK of a one-tendon tube carries the tube as a fit of the
+    # tension and the rotation (`hybrid_casadi.tube_fit`: node states tied to it by 7 n rows)
+    # instead of its equilibrium rows, when the fit is within `tube_fit.FIT_TOLERANCE`
+    fitted = ik.tube_fit and tube_fit.fit_for(problem, hs, nodes_s) is not None
     return IKStructure(hs, place_magnet, ik.regularization, ik.keepout_normal is not None,
                        ik.keepout_sphere_center is not None and ik.keepout_sphere_radius > 0,
                        insertion, place_magnet, fitted), nodes_s
@@ -1135,7 +1133,7 @@ def _round_trip(found: Problem, model: str, ikm: IKModel, sol: dict) -> dict:
     p = fm.parameters(found, nodes_s)
     values = {k: v for k, v in sol.items() if k in fm.var.blocks}
     if model == "sequential" and "ik_lambda_tube" not in sol:
-        # the IK carried a fit of the tube (`TUBE_FIT`): its stage states and multipliers from
+        # the IK carried a fit of the tube (``ik.tube_fit``): its stage states and multipliers from
         # the tube alone
         values.update(_tube_alone_state(found, st, nodes_s))
     elif model == "sequential":

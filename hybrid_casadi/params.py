@@ -193,6 +193,7 @@ class IKOptions:
     insertion_max: float = 0.05  # m
     extended_balls_min: int = 1  # extension free
     extended_balls_max: int = 10
+    tube_fit: bool = False  # sequential IK: the tube as a fit of (tension, rotation) (`hybrid_casadi.tube_fit`)
 
 
 @dataclass(frozen=True)

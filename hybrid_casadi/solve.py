@@ -144,11 +144,22 @@ class CompiledNLP:
     """
 
     def __init__(self, x, p, f, g, lbg, ubg, options: dict, warm_max_iter: int | None = WARM_MAX_ITER,
-                 fast: bool = False, lean_rows=None):
+                 fast: bool = False, lean_rows=None, idle=None):
         t0 = time.perf_counter()
         self.nx, self.ng = x.numel(), g.numel()
         self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
-        self._nlp = {"x": x, "p": p, "f": f, "g": g}
+        # ``idle``: entries of x in neither f nor g, left out of IPOPT's problem (`solve` takes
+        # and returns full vectors, the idle entries 0)
+        self._solved = None
+        x_solved = x
+        if idle is not None and len(idle):
+            if fast:
+                raise ValueError("CompiledNLP: idle variables with the Newton fast path")
+            self._solved = np.setdiff1d(np.arange(self.nx), np.asarray(idle, dtype=int))
+            x_solved = x[self._solved.tolist()]
+            if ca.depends_on(ca.vertcat(f, g), x[np.asarray(idle, dtype=int).tolist()]):
+                raise ValueError("CompiledNLP: an idle variable appears in the objective or the rows")
+        self._nlp = {"x": x_solved, "p": p, "f": f, "g": g}
         self._options = options
         self._warm_max_iter = warm_max_iter
         self._built: dict = {}  # (kind, print level) -> IPOPT solver; kind cold / warm / warm_exact / warm_full
@@ -232,13 +243,20 @@ class CompiledNLP:
         sets this solve's iteration limit instead (a solver of its own, built once, sharing
         the derivative functions). ``lean=False``: a capped warm solve with the exact Hessian
         even where the NLP has `lean_rows`."""
+        k = self._solved
+        if k is not None:  # the solved entries only
+            x0 = np.asarray(x0, float)[k]
+            if lbx is not None:
+                lbx, ubx = np.asarray(lbx, float)[k], np.asarray(ubx, float)[k]
+            if lam_x0 is not None:
+                lam_x0 = np.asarray(lam_x0, float)[k]
         args = {"x0": x0, "p": p, "lbg": self.lbg, "ubg": self.ubg}
         if lbx is not None:
             args["lbx"], args["ubx"] = lbx, ubx
         kind = "cold"
         if lam_g0 is not None:
             args["lam_g0"] = lam_g0
-            args["lam_x0"] = lam_x0 if lam_x0 is not None else np.zeros(self.nx)
+            args["lam_x0"] = lam_x0 if lam_x0 is not None else np.zeros(len(x0) if k is not None else self.nx)
             kind = ("warm" if lean or self.lean_rows is None else "warm_exact") if capped else "warm_full"
         if kind == "warm" and self.fast and fast and lbx is None:
             rep = self._newton_solve(x0, p, lam_g0)
@@ -262,10 +280,13 @@ class CompiledNLP:
         if lbx is not None:
             viol_x = np.maximum(np.asarray(lbx) - x, 0) + np.maximum(x - np.asarray(ubx), 0)
             viol = np.concatenate([viol, viol_x])
+        lam_x = np.asarray(sol["lam_x"]).ravel()
+        if k is not None:
+            x, lam_x = self._full(x), self._full(lam_x)
         return SolveReport(
             x=x,
             lam_g=np.asarray(sol["lam_g"]).ravel(),
-            lam_x=np.asarray(sol["lam_x"]).ravel(),
+            lam_x=lam_x,
             f=float(sol["f"]),
             success=stats["return_status"] in SUCCESS,
             status=stats["return_status"],
@@ -273,6 +294,12 @@ class CompiledNLP:
             seconds=seconds,
             max_violation=float(viol.max()) if viol.size else 0.0,
         )
+
+    def _full(self, solved) -> np.ndarray:
+        """A vector over the solved entries as a full one (idle entries 0)."""
+        out = np.zeros(self.nx)
+        out[self._solved] = solved
+        return out
 
     def newton_root(self, x0, p, lam_g0):
         """Newton's method on the KKT conditions from (x0, lam_g0) with its active set

@@ -38,10 +38,12 @@ from .nlp import HybridStructure
 from .params import Problem
 from .rotations import quat_mul, quat_to_rot, rot_z_np
 
-DEGREES = (16, 4)
-"""Degrees (D_tau, D_phi) of the fit: 17 Chebyshev points of the tension times 9 rotations,
-153 tube solves (about 1.3 s on the paper robot's 10-interval IK grid). Between the samples
-the fit is within 3e-12 m of the tube solves there (`problems/dexterity.toml`, 2026-12-21)."""
+DEGREES = (12, 3)
+"""Degrees (D_tau, D_phi) of the fit: 13 Chebyshev points of the tension times 7 rotations,
+91 tube solves and 24 more to check it (0.9 s on `problems/dexterity.toml`'s 10-interval IK
+grid). Between the samples the fit is within 3.6e-10 m (quaternions 2.3e-9) of the tube
+solves there; degrees (16, 4) give 3.1e-12 m in twice the time and cost the IK's derivatives
+0.3 ms an iteration more, (12, 2) 4.6e-8 m (the rotation's degree bounds it; 2026-12-21)."""
 
 FIT_TOLERANCE = 1e-9
 """Largest position error (m) of the fit at the check points for it to be used; otherwise the

@@ -162,6 +162,7 @@ IK = {
     "insertion_max": Key("float"),
     "extended_balls_min": Key("int", False, positive),
     "extended_balls_max": Key("int", False, positive),
+    "tube_fit": Key("bool"),  # the sequential IK on a fit of the tube (`hybrid_casadi.tube_fit`)
 }
 TOP = {
     "name": Key("str"),

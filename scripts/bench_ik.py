@@ -15,11 +15,11 @@ Per model (sequential, coupled):
   seeded coupled homotopy's stages (held and released magnet, from the sequential circle's
   entry) and the cold ones timed apart, per model (a coupled circle solves its sequential
   seed circle first), the circle's wall time and met count; run twice from cleared
-  caches, first a baseline with one switch of `hybrid_casadi.ik` off (``--against``:
-  ``full-tube``, the default, the sequential IK on the tube's equilibrium rows instead of its
-  fit, `ik.TUBE_FIT`; ``exact-hessian``, the warm steps with the exact Hessian instead of the
-  lean one, `ik.LEAN_WARM_HESSIAN`), then the package's settings, and the ratios; each
-  solves the circle twice, the second time with the NLPs built (a workspace worker's case).
+  caches, first a baseline with one switch off, then with it on (``--against``: ``full-tube``,
+  the default: the sequential IK on the tube's equilibrium rows against its fit, the problem
+  key ``ik.tube_fit``; ``exact-hessian``: the warm steps with the exact Hessian against the
+  lean one, `ik.LEAN_WARM_HESSIAN`), and the ratios; each solves the circle twice, the second
+  time with the NLPs built (a workspace worker's case).
 
     python scripts/bench_ik.py [--models sequential,coupled] [--goals 20] [--path 30] [--circle K]
         [--against full-tube|exact-hessian]
@@ -124,36 +124,44 @@ def bench(problem, model, n_goals, n_path, seed):
 
 
 BASELINES = {
-    "full-tube": ("TUBE_FIT", "the tube's equilibrium rows in the sequential IK", "the fitted tube"),
-    "exact-hessian": ("LEAN_WARM_HESSIAN", "the exact Hessian in the warm steps", "the lean Hessian"),
+    "full-tube": (("set", "ik.tube_fit"), "the tube's equilibrium rows in the sequential IK (ik.tube_fit = false)",
+                  "the fitted tube (ik.tube_fit = true)"),
+    "exact-hessian": (("module", "LEAN_WARM_HESSIAN"), "the exact Hessian in the warm steps", "the lean Hessian"),
 }
-"""``--against``: the `hybrid_casadi.ik` switch the baseline run turns off, and the two labels."""
+"""``--against``: the switch the baseline run turns off (a problem key, or a `hybrid_casadi.ik`
+constant) and the two labels."""
 
 
 def bench_circle(model: str, K: int, field: str = "exact", nodes: int = 10, against: str = "full-tube") -> dict:
-    """The circle search with the package's settings against a baseline with one switch off
-    (``against``, `BASELINES`: the sequential IK on the tube's own rows instead of its fit,
-    `ik.TUBE_FIT`, or the warm steps with the exact Hessian, `ik.LEAN_WARM_HESSIAN`), the
-    baseline first, both in the same process from cleared caches (`_circle_run`). Returns
-    the two runs' summaries."""
+    """The circle search with one switch on against a baseline with it off (``against``,
+    `BASELINES`: the sequential IK on a fit of the tube, ``ik.tube_fit``, against the tube's own
+    rows; or the warm steps with the lean Hessian, `ik.LEAN_WARM_HESSIAN`, against the exact
+    one), the baseline first, both in the same process from cleared caches, each solving the
+    circle twice (`_circle_run`; the second time with the NLPs built, a workspace worker's
+    case). Returns the runs' summaries."""
     from hybrid_casadi import ik as ikmod
     from hybrid_casadi import mech_workspace, statics, tube_fit
 
-    switch, off_label, on_label = BASELINES[against]
-    default = getattr(ikmod, switch)
+    (kind, switch), off_label, on_label = BASELINES[against]
+    default = getattr(ikmod, switch) if kind == "module" else None
     runs = {}
     try:
         for on in (False, True):
             ikmod._CACHE.clear()
             statics._CACHE.clear()
             tube_fit._FITS.clear()
-            setattr(ikmod, switch, on)
+            extra = []
+            if kind == "module":
+                setattr(ikmod, switch, on)
+            else:
+                extra = [f"{switch}={'true' if on else 'false'}"]
             for rnd in ("first circle: builds included", "the same circle again: caches warm"):
                 print(f"--- {on_label if on else off_label}; {rnd}")
                 mech_workspace._reset_warm_state()  # as between a worker's tasks
-                runs[on, rnd[:5]] = _circle_run(model, K, field, nodes)
+                runs[on, rnd[:5]] = _circle_run(model, K, field, nodes, extra)
     finally:
-        setattr(ikmod, switch, default)
+        if kind == "module":
+            setattr(ikmod, switch, default)
     for rnd in ("first", "the s"):
         off, on = runs[False, rnd], runs[True, rnd]
         if off["warm_median"] and on["warm_median"]:
@@ -163,18 +171,19 @@ def bench_circle(model: str, K: int, field: str = "exact", nodes: int = 10, agai
     return runs
 
 
-def _circle_run(model: str, K: int, field: str, nodes: int) -> float | None:
+def _circle_run(model: str, K: int, field: str, nodes: int, extra=()) -> dict:
     """The circle search itself (`dexterity_search.solve_circle`, the unit of a dexterity run
     and of a workspace task) at (25, 0, 110) mm, front plane, every input free: each IK NLP
     solve timed by model and kind: warm (a continuation step from a neighbour's solution,
     `solve_ik` with ``from_rep``), seeded (a stage of the coupled homotopy from the sequential
     circle's entry, `dexterity_search._seeded_coupled`, warm or not) or cold (from a start);
-    and the circle's wall time and met count. Returns the median of ``model``'s warm steps (s)."""
+    and the circle's wall time and met count; ``extra``: more ``--set`` overrides. Returns the
+    wall time, the met count, and the median (s) and rate (per s) of ``model``'s warm steps."""
     from hybrid_casadi import dexterity_search as ds
     from hybrid_casadi import ik as ikmod
 
     problem = load_problem(ROOT / "problems" / "dexterity.toml",
-                           [f'magnet.field="{field}"', f"solver.nodes={nodes}"])
+                           [f'magnet.field="{field}"', f"solver.nodes={nodes}", *extra])
     free = "tension,rotation,magnet-direction,magnet-position,insertion,extension"
     goal = [0.025, 0.0, 0.110]
     times: dict[tuple[str, str], list[float]] = {}

@@ -13,7 +13,7 @@ other. A change is worth keeping when it meets every direction the baseline meet
 
     python scripts/bench_search_change.py --baseline DIR [--map | --r-values R ...] [--depth 0.110]
         [--model sequential] [--directions 24] [--free ...] [--nodes 10] [--out out/search_change]
-        [--timeout SECONDS]
+        [--timeout SECONDS] [--current-set KEY=VALUE ...]
 
 Output: ``OUT/current/`` and ``OUT/baseline/`` (the two workspace runs: `workspace.json`, the
 task files), ``OUT/comparison.json`` (seconds, met angles in deg, per task key) and the table
@@ -37,11 +37,15 @@ from hybrid_casadi.mech_workspace import FREE_NAMES
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def workspace_command(args, out: Path) -> list[str]:
-    """The `hybrid-casadi workspace` command line of one side (serial: no --workers)."""
+def workspace_command(args, out: Path, side: str = "current") -> list[str]:
+    """The `hybrid-casadi workspace` command line of one side (serial: no --workers); the
+    current side adds the ``--current-set`` overrides."""
     cmd = [sys.executable, "-m", "hybrid_casadi", "workspace", str(args.problem), "--model", args.model,
            "--depth", str(args.depth), "--directions", str(args.directions), "--free", args.free,
            "--set", f"solver.nodes={args.nodes}", "--out", str(out), "-q"]
+    if side == "current":
+        for item in args.current_set or ():
+            cmd += ["--set", item]
     if not args.map:
         cmd += ["--r-values", *(str(r) for r in args.r_values)]
     return cmd
@@ -95,6 +99,9 @@ def main() -> int:
     ap.add_argument("--nodes", type=int, default=10)
     ap.add_argument("--out", default="out/search_change")
     ap.add_argument("--timeout", type=float, default=None, help="s: stop both runs then, compare what both finished")
+    ap.add_argument("--current-set", action="append", metavar="KEY=VALUE",
+                    help="a problem override of the current side only (repeatable), e.g. ik.tube_fit=true with "
+                         "a baseline checkout of the same code: the switch judged alone")
     args = ap.parse_args()
     baseline = Path(args.baseline).resolve()
     if not (baseline / "hybrid_casadi" / "__init__.py").is_file():
@@ -110,7 +117,7 @@ def main() -> int:
                    MKL_NUM_THREADS="1")
         run.mkdir(parents=True, exist_ok=True)
         log = open(out / f"{side}.log", "w")
-        procs[side] = (subprocess.Popen(workspace_command(args, run), cwd=code, env=env, stdout=log,
+        procs[side] = (subprocess.Popen(workspace_command(args, run, side), cwd=code, env=env, stdout=log,
                                         stderr=subprocess.STDOUT), log)
     status = {}
     for side, (proc, log) in procs.items():
@@ -125,7 +132,8 @@ def main() -> int:
     wall = time.perf_counter() - t0
     doc = compare(read_tasks(out / "current"), read_tasks(out / "baseline"))
     doc.update({"wall_seconds": wall, "exit": status, "baseline_checkout": str(baseline),
-                "command": workspace_command(args, Path("OUT"))})
+                "command": workspace_command(args, Path("OUT")),
+                "baseline_command": workspace_command(args, Path("OUT"), "baseline")})
     (out / "comparison.json").write_text(json.dumps(doc, indent=1))
     print(f"{'task':42s} {'baseline s':>10s} {'current s':>10s} {'ratio':>6s}  met (baseline / current)")
     for r in doc["tasks"]:

@@ -189,8 +189,9 @@ def test_cli_zero_direction_exit_2(model):
     assert len(lines) == 1 and lines[0].startswith("error:"), proc.stderr
 
 
-@pytest.mark.parametrize("model, field", [("sequential", "exact"), ("coupled", "dipole")])
-def test_field_rows_are_the_stationarity_rows_the_magnet_moves(model, field):
+@pytest.mark.parametrize("model, field, fit", [("sequential", "exact", False), ("sequential", "exact", True),
+                                             ("coupled", "dipole", False)])
+def test_field_rows_are_the_stationarity_rows_the_magnet_moves(model, field, fit):
     """`IKModel.field_rows` (the rows whose curvature the warm steps' lean Hessian leaves out,
     `ik.LEAN_WARM_HESSIAN`) against a numerical reference: the equality rows (but the magnet
     direction's unit-norm row) whose value changes when the magnet direction alone is moved,
@@ -198,8 +199,10 @@ def test_field_rows_are_the_stationarity_rows_the_magnet_moves(model, field):
     variables feel the field."""
     from hybrid_casadi import ik as ikmod
 
-    prob = load_problem(PROBLEMS / "dexterity.toml", [f'magnet.field="{field}"', "solver.nodes=6"])
+    prob = load_problem(PROBLEMS / "dexterity.toml", [f'magnet.field="{field}"', "solver.nodes=6",
+                                                      f"ik.tube_fit={str(fit).lower()}"])
     st, nodes_s = ikmod.ik_structure(prob, model, True, True)
+    assert st.tube_fit is fit
     ikm = ikmod.get_ik_model(st, prob)
     goal, v = np.array([0.025, 0.0, 0.110]), np.array([0.0, 0.0, 1.0])
     p = ikm.parameters(prob, nodes_s, goal, v)

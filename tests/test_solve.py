@@ -100,6 +100,35 @@ def test_a_capped_warm_solve_can_take_the_exact_hessian():
     assert short.iterations <= solve.WARM_MAX_ITER
 
 
+def test_idle_variables_are_left_out_and_the_answers_are_full_vectors():
+    """``idle``: the hand-made NLP of `_lean_nlp` with two extra variables in neither f nor g,
+    placed between the others. Solved cold and warm (with bounds on the others and lam_x), its
+    answers are full vectors with 0 at the idle entries, and the others are the 3-variable
+    NLP's solution; an idle variable that appears in the rows is refused."""
+    import casadi as ca
+    import pytest
+
+    ref = _lean_nlp(None).solve(np.array([0.8, 0.6, 0.4]), [])
+    x = ca.SX.sym("x", 5)
+    p = ca.SX.sym("p", 0)
+    a, b, c = x[0], x[2], x[4]  # the idle ones: x[1], x[3]
+    f = (a - 1) ** 2 + 3 * b ** 2 * c + c ** 2
+    g = ca.vertcat(a * b - 0.5, ca.sin(c) + a ** 2 - 1.2)
+    nlp = solve.CompiledNLP(x, p, f, g, np.zeros(2), np.zeros(2), solve.ipopt_options(1e-12, 200), idle=[1, 3])
+    assert nlp.nx == 5
+    cold = nlp.solve(np.array([0.8, 7.0, 0.6, -3.0, 0.4]), [])
+    assert cold.success and cold.x.shape == (5,) and cold.lam_x.shape == (5,)
+    np.testing.assert_allclose(cold.x[[0, 2, 4]], ref.x, atol=1e-9)
+    assert cold.x[1] == 0.0 and cold.x[3] == 0.0
+    lbx, ubx = np.full(5, -10.0), np.full(5, 10.0)
+    warm = nlp.solve(cold.x + 0.02, [], lbx, ubx, lam_g0=cold.lam_g, lam_x0=cold.lam_x)
+    assert warm.success
+    np.testing.assert_allclose(warm.x[[0, 2, 4]], ref.x, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(nlp.g_function(warm.x, [])).ravel(), 0.0, atol=1e-9)
+    with pytest.raises(ValueError, match="idle"):
+        solve.CompiledNLP(x, p, f, g + x[1], np.zeros(2), np.zeros(2), solve.ipopt_options(), idle=[1, 3])
+
+
 def test_a_solve_with_its_own_iteration_limit_stops_there_and_shares_the_derivatives():
     """``max_iter``: the cold solve of the hand-made NLP from (2, 1, 1) needs more than 2
     IPOPT iterations; capped at 2 it stops there (IPOPT's status says so), the uncapped one

@@ -1,10 +1,10 @@
-"""The sequential IK's fitted tube (hybrid_casadi/tube_fit.py, `ik.TUBE_FIT`).
+"""The sequential IK's fitted tube (hybrid_casadi/tube_fit.py, the problem key ``ik.tube_fit``).
 
 The fit of the tube's node states in (tension, rotation) is checked against tube solves at
 points it was not built from, in the world frame with a base offset and an insertion (so the
 rotation about z and the translation are checked too); the IK on the fit is checked by round
-trips on the tube's own equations (tests/test_ik.py runs its sequential round trips through
-it) and against the IK on the tube's rows. Where the fit cannot serve (two tendons, a fit
+trips on the tube's own equations, beside the IK on the tube's rows, and by a direction
+circle of the dexterity search. Where the fit cannot serve (two tendons, a fit
 outside its tolerance) the IK keeps the tube's rows.
 """
 
@@ -27,7 +27,7 @@ from hybrid_casadi.statics import _solve_tube_alone, forward_result, get_model
 
 @pytest.fixture(scope="module")
 def problem():
-    return load_problem(PROBLEMS / "dexterity.toml", ['magnet.field="exact"', "solver.nodes=8"])
+    return load_problem(PROBLEMS / "dexterity.toml", ['magnet.field="exact"', "solver.nodes=8", "ik.tube_fit=true"])
 
 
 def test_fit_against_tube_solves_between_its_samples(problem):
@@ -58,38 +58,59 @@ def test_fit_against_tube_solves_between_its_samples(problem):
         assert np.abs(got[:, 3:] - solved[:, 3:]).max() < tube_fit.FIT_TOLERANCE / L, (t, ph)
 
 
-def test_fitted_ik_meets_the_goals_of_the_full_ik():
-    """Goals reachable by construction (forward solves of seeded tensions, rotations, magnet
-    directions and insertions on the paper robot), the IK with the insertion free: on the
-    fitted tube and on the tube's rows, both meet every goal on their forward re-solves (the
-    round trip, the tube's own equations); the fitted NLP carries no tube multipliers and
-    fewer than half the rows."""
-    prob = load_problem(PROBLEMS / "paper.toml", ["solver.nodes=10"])
-    free = "tension,rotation,magnet-direction,insertion"
-    rng = np.random.default_rng(5)
+def _reachable_goals(prob, count, seed):
+    """Goals reachable by construction: forward solves of seeded tensions, rotations, magnet
+    directions and insertions (stable ones)."""
+    rng = np.random.default_rng(seed)
     goals = []
-    while len(goals) < 3:
+    while len(goals) < count:
         m = rng.normal(size=3)
         at = ikmod.with_inputs(prob, [rng.uniform(1, 10)], rng.uniform(-math.pi, math.pi), m / np.linalg.norm(m),
                                insertion=rng.uniform(0.005, 0.03))
         f = forward_result(at, "sequential")
         if f["status"] == "solved" and f["stable"]:
             goals.append((np.asarray(f["tip"]), np.asarray(f["tip_direction"])))
+    return goals
+
+
+def test_fitted_ik_meets_the_goals_of_the_full_ik():
+    """Goals reachable by construction on the paper robot, the IK with the insertion free: on
+    the fitted tube (``ik.tube_fit = true``) 8 goals, on the tube's rows 3 of them; every one
+    met on its forward re-solve (the round trip, the tube's own equations); the fitted NLP
+    carries no tube multipliers and fewer than half the rows."""
+    free = "tension,rotation,magnet-direction,insertion"
+    goals = _reachable_goals(load_problem(PROBLEMS / "paper.toml", ["solver.nodes=10"]), 8, 5)
     models = {}
-    for fitted in (True, False):
-        ikmod.TUBE_FIT = fitted
-        try:
-            for goal, v in goals:
-                r = ikmod.ik_result(prob, goal, v, "sequential", free=free)
-                assert r["status"] == "solved", (fitted, r["reason"])
-                assert r["position_error"] < ikmod.POSITION_TOL and r["direction_error"] < ikmod.DIRECTION_TOL
-            st, _ = ikmod.ik_structure(prob, "sequential", False, True)
-        finally:
-            ikmod.TUBE_FIT = True
+    for fitted, some in ((True, goals), (False, goals[:3])):
+        prob = load_problem(PROBLEMS / "paper.toml", ["solver.nodes=10", f"ik.tube_fit={str(fitted).lower()}"])
+        bad = []
+        for k, (goal, v) in enumerate(some):
+            r = ikmod.ik_result(prob, goal, v, "sequential", free=free)
+            if not (r["status"] == "solved" and r["position_error"] < ikmod.POSITION_TOL
+                    and r["direction_error"] < ikmod.DIRECTION_TOL and r["stable"]):
+                bad.append(f"goal {k}: {r['status']} ({r['reason']})")
+        assert not bad, f"fitted {fitted}: " + "; ".join(bad)
+        st, _ = ikmod.ik_structure(prob, "sequential", False, True)
         assert st.tube_fit is fitted
         models[fitted] = ikmod.get_ik_model(st, prob)
     assert "ik_lambda_tube" not in models[True].var.blocks
     assert models[True].nlp.ng < models[False].nlp.ng / 2
+
+
+def test_a_direction_circle_on_the_fitted_tube():
+    """The dexterity search on the fitted tube: an 8-direction front circle at (25, 0, 110) mm
+    with every input free (exact field) is met all round, each entry confirmed by its round
+    trip (solved means within 0.1 mm and 0.5 deg on the tube's own equations, stable), the
+    magnet clear of the robot."""
+    from hybrid_casadi import dexterity_search as ds
+
+    prob = load_problem(PROBLEMS / "dexterity.toml", ['magnet.field="exact"', "solver.nodes=10", "ik.tube_fit=true"])
+    entries = ds.solve_circle(prob, [0.025, 0.0, 0.110], "front", 8, "sequential",
+                              "tension,rotation,magnet-direction,magnet-position,insertion,extension")
+    assert [e["status"] for e in entries] == ["solved"] * 8, [e.get("reason") for e in entries]
+    for e in entries:
+        assert e["position_error"] < ikmod.POSITION_TOL and e["direction_error"] < ikmod.DIRECTION_TOL
+        assert e["stable"] is True and e["magnet_clearance"] >= prob.ik.magnet_clearance - 1e-6
 
 
 def test_two_tendons_keep_the_tube_rows(problem):
