@@ -90,7 +90,13 @@ def basis(tau, phi, max_tension: float, degrees=DEGREES, lib=np) -> list:
 
 
 def chebyshev_points(count: int, max_tension: float) -> np.ndarray:
-    """The Chebyshev points of the first kind on [0, max_tension], ascending (N)."""
+    """The Chebyshev points of the first kind on [0, max_tension], ascending (N).
+
+    Examples
+    --------
+    >>> chebyshev_points(3, 2.0).round(4)
+    array([0.134, 1.   , 1.866])
+    """
     return max_tension * (1 - np.cos(np.pi * (np.arange(count) + 0.5) / count)) / 2
 
 
@@ -183,7 +189,18 @@ def _key(problem: Problem, structure: HybridStructure, nodes_s) -> tuple:
 def fit_for(problem: Problem, structure: HybridStructure, nodes_s) -> TubeFit | None:
     """The tube fit of this problem's tube on this grid (built once, then cached), or None
     when it cannot serve: not one tendon, a tube solve failed, or its error at the check
-    points exceeds `FIT_TOLERANCE`."""
+    points exceeds `FIT_TOLERANCE`.
+
+    Examples
+    --------
+    >>> from hybrid_casadi.nlp import structure_for
+    >>> from hybrid_casadi.problem import load_problem
+    >>> p = load_problem("problems/paper.toml", ["solver.nodes=10"])
+    >>> hs, nodes_s = structure_for(p, "sequential")
+    >>> fit = fit_for(p, hs, nodes_s)
+    >>> bool(fit.error < FIT_TOLERANCE), fit.coefficients.shape   # m; (basis, 7 x 10 node states)
+    (True, (91, 70))
+    """
     if structure.model != "sequential" or structure.tube.tendons != 1:
         return None
     key = _key(problem, structure, nodes_s)
