@@ -97,6 +97,7 @@ def test_fitted_ik_meets_the_goals_of_the_full_ik():
     assert models[True].nlp.ng < models[False].nlp.ng / 2
 
 
+@pytest.mark.slow
 def test_a_direction_circle_on_the_fitted_tube():
     """The dexterity search on the fitted tube: an 8-direction front circle at (25, 0, 110) mm
     with every input free (exact field) is met all round, each entry confirmed by its round
