@@ -17,7 +17,10 @@ constraints of the same NLP, not as an inner minimisation:
 * sequential: grad_y [U_tube + lambda^T c(y)] = 0, c(y) = 0 (the tube alone) and
               grad_z [U_chain + mu^T h_c(y, z)] = 0, h_c = 0 (the chain on that tube)
 
-with h the tube kinematics and chain equalities (unit dipoles, touching balls, wire).
+with h the tube kinematics and chain equalities (unit dipoles, touching balls, wire). With
+``ik.tube_fit`` (a one-tendon tube, sequential) the tube's rows are replaced by X - X^fit(tau,
+phi, insertion) = 0 on its node states (`hybrid_casadi.tube_fit`; the tube alone then gives the
+round trip its start).
 The non-penetration inequalities are kept as plain constraints (an equilibrium with an
 active non-adjacent contact is not sought here); the round trip re-checks everything.
 
@@ -193,7 +196,7 @@ class IKModel:
             lag = (mech.energy_tube + mech.energy_chain) / e_ref + ca.dot(lam, h)
             kkt = ca.gradient(lag, ca.vertcat(y, z))
             g_eq = [h, kkt]
-        elif st.tube_fit:  # the tube's node states tied to its fit; its stage unknowns are fixed
+        elif st.tube_fit:  # the tube's node states tied to its fit; its stage unknowns are in no row
             n_fit = 7 * hs.tube.intervals
             fit_coef = ca.reshape(par.add("ik_tube_fit", tube_fit.basis_size() * n_fit), tube_fit.basis_size(), n_fit)
             fitted = tube_fit.fitted_node_states(fit_coef, tension[0], phi, base_p, hs.tube.intervals,

@@ -141,6 +141,10 @@ class CompiledNLP:
     lambda_i grad^2 g_i (`lean_hessian`); the KKT conditions, and so the points IPOPT accepts,
     are the same as with the exact Hessian. Used by the inverse kinematics, whose chain
     equilibrium rows carry the external field's third derivatives (`hybrid_casadi.ik.IKModel`).
+
+    ``idle`` (indices of entries of ``x`` that are in neither ``f`` nor ``g``): left out of
+    IPOPT's problem; `solve` still takes and returns full vectors (the idle entries 0). The
+    fitted-tube IK's stage unknowns (`hybrid_casadi.tube_fit`).
     """
 
     def __init__(self, x, p, f, g, lbg, ubg, options: dict, warm_max_iter: int | None = WARM_MAX_ITER,

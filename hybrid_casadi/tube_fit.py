@@ -13,7 +13,7 @@ the rotation,
 
 interpolating the tube solved alone (`statics`, the package's collocation on the IK's grid)
 at the Chebyshev points of the tension times equally spaced rotations, and checked against
-more tube solves between those samples (`FitCheck`). In the world frame
+more tube solves between those samples (`build_fit`, `FIT_TOLERANCE`). In the world frame
 
     p_j = p_base + (0, 0, insertion) + R_z(phi) L X_j^base[:3],   q_j = q_z(phi) * X_j^base[3:].
 
