@@ -46,6 +46,7 @@ import numpy as np
 
 from hybrid_casadi import dexterity_search as ds
 from hybrid_casadi import ik as ikmod
+from hybrid_casadi import tube_fit
 from hybrid_casadi.nlp import HybridStructure, structure_for
 from hybrid_casadi.problem import load_problem
 from hybrid_casadi.rotations import quat_mul, quat_to_rot, rot_z_np
@@ -84,22 +85,9 @@ def tube_table(problem, tensions, rotations):
     return out
 
 
-def _basis(tau, phi, tmax, d_tau, d_phi, lib):
-    """Chebyshev polynomials of tau on [0, tmax] (degree d_tau) times a Fourier series of phi
-    (degree d_phi): the tensor-product basis, flattened (tau's index slowest)."""
-    t = 2 * tau / tmax - 1
-    T = [1 + 0 * t, t]
-    for _ in range(2, d_tau + 1):
-        T.append(2 * t * T[-1] - T[-2])
-    F = [1 + 0 * phi]
-    for m in range(1, d_phi + 1):
-        F += [lib.cos(m * phi), lib.sin(m * phi)]
-    return [a * b for a in T[:d_tau + 1] for b in F]
-
-
 def polynomial_fit(table, tensions, turn, tmax, d_tau, d_phi):
-    """Least-squares coefficients (basis, outputs) of the table in `_basis`."""
-    rows = [np.array(_basis(t, ph, tmax, d_tau, d_phi, np), float) for t in tensions for ph in turn]
+    """Least-squares coefficients (basis, outputs) of the table in `tube_fit.basis`."""
+    rows = [np.array(tube_fit.basis(t, ph, tmax, (d_tau, d_phi)), float) for t in tensions for ph in turn]
     A = np.array(rows)
     Y = table.reshape(len(tensions) * len(turn), -1)
     coef, *_ = np.linalg.lstsq(A, Y, rcond=None)
@@ -128,7 +116,7 @@ def surrogate_nlp(ikm, table, tensions, rotations, poly=None, lifted=False):
         local = spline(ca.vertcat(tau, phi))
     else:
         coef, tmax, d_tau, d_phi = poly
-        local = ca.mtimes(ca.DM(coef.T), ca.vertcat(*_basis(tau, phi, tmax, d_tau, d_phi, ca)))
+        local = ca.mtimes(ca.DM(coef.T), ca.vertcat(*tube_fit.basis(tau, phi, tmax, (d_tau, d_phi), ca)))
     base_p = p[ikm.par.slice("ik_base_position")]
     qz = ca.vertcat(ca.cos(phi / 2), 0, 0, ca.sin(phi / 2))
     Rz = quat_to_rot(qz)
@@ -202,7 +190,7 @@ def main() -> None:
     lbx, ubx = ikm.bounds(problem, TARGET, ikmod.parse_free(FREE, False))
     tmax = problem.ik.max_tension
     if args.poly:  # Chebyshev points in the tension
-        tensions = tmax * (1 + np.cos(np.pi * (np.arange(args.tensions) + 0.5) / args.tensions))[::-1] / 2
+        tensions = tube_fit.chebyshev_points(args.tensions, tmax)
     else:
         tensions = np.linspace(0.0, tmax, args.tensions)
     phi0 = float(inputs0["phi"])
@@ -223,7 +211,7 @@ def main() -> None:
         mid_t = 0.5 * (tensions[:-1] + tensions[1:])[::4]
         mid_r = (turn + math.pi / M)[::6]
         probe = tube_table(problem, mid_t, mid_r)
-        B = np.array([_basis(t, ph, tmax, *args.poly, np) for t in mid_t for ph in mid_r])
+        B = np.array([tube_fit.basis(t, ph, tmax, tuple(args.poly)) for t in mid_t for ph in mid_r])
         err = np.abs(B @ coef - probe.reshape(len(mid_t) * len(mid_r), -1)).max()
         print(f"Chebyshev x Fourier fit, degrees {args.poly}: {coef.shape[0]} basis functions; "
               f"largest error between the samples {err:.1e} (scaled by L: {err * problem.tube.length:.1e} m)")
