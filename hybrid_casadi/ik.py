@@ -91,7 +91,7 @@ warm solves' median 46 against 79 ms (2026-12-20). Not for cold solves (no met g
 multipliers are not small: 2.7 times the iterations, docs/performance.md)."""
 FIT_IDLE_BLOCKS = ("tube_Y", "tube_W")
 """The tube's stage unknowns, in no row of a fitted-tube IK: left out of IPOPT's problem
-(`solve.CompiledNLP`'s ``idle``; 0 in its answers, and fixed at 0 by its bounds)."""
+(`solve.CompiledNLP`'s ``idle``; 0 in its answers)."""
 
 
 def parse_free(free=None, place_magnet: bool = False) -> frozenset[str]:
@@ -303,9 +303,6 @@ class IKModel:
             L, dmax = problem.tube.length, problem.ik.magnet_max_distance
             lo["ik_magnet_position"] = (np.asarray(goal) - dmax) / L
             hi["ik_magnet_position"] = (np.asarray(goal) + dmax) / L
-        if self.structure.tube_fit:
-            for b in FIT_IDLE_BLOCKS:
-                lo[b] = hi[b] = np.zeros(self.var.blocks[b][1])
         return self.var.pack(lo, default=-np.inf), self.var.pack(hi, default=np.inf)
 
     def parameters(self, problem: Problem, nodes_s, goal, goal_dir) -> np.ndarray:
@@ -1165,7 +1162,7 @@ def _tube_alone_state(found: Problem, st: HybridStructure, nodes_s) -> dict:
     round trip then starts from the IK's node states alone)."""
     from .statics import _solve_tube_alone
 
-    tube_fm = get_model(HybridStructure(st.tube, "tube"), found.solver.tolerance, found.solver.max_iterations)
+    tube_fm = tube_fit.tube_model(found, st)
     rep, _ = _solve_tube_alone(found, tube_fm, nodes_s, True)
     if not rep.success:
         return {}

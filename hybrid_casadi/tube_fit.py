@@ -110,7 +110,8 @@ def _at_origin(problem: Problem) -> Problem:
     return replace(problem, tube=replace(problem.tube, base_position=(0.0, 0.0, 0.0), base_rotation=0.0))
 
 
-def _tube_model(problem: Problem, structure: HybridStructure):
+def tube_model(problem: Problem, structure: HybridStructure):
+    """The forward model of the structure's tube alone (`statics.get_model`, cached)."""
     from .statics import get_model
 
     opts = problem.solver
@@ -126,7 +127,7 @@ def sample_states(problem: Problem, structure: HybridStructure, nodes_s, tension
     from .statics import _solve_tube_alone
 
     at_origin = _at_origin(problem)
-    tube_fm = _tube_model(problem, structure)
+    tube_fm = tube_model(problem, structure)
     kept, tube_fm.last = tube_fm.last, None
     L = problem.tube.length
     out = np.zeros((len(tensions), len(rotations), 7 * structure.tube.intervals))
@@ -181,7 +182,7 @@ def build_fit(problem: Problem, structure: HybridStructure, nodes_s, degrees=DEG
 def _key(problem: Problem, structure: HybridStructure, nodes_s) -> tuple:
     """What the fit depends on: the tube model's parameters at the origin (tension 0, rotation 0),
     the grid and the tension range."""
-    tube_fm = _tube_model(problem, structure)
+    tube_fm = tube_model(problem, structure)
     p = tube_fm.parameters(_at_origin(problem).with_tensions([0.0]), nodes_s)
     return structure.tube, np.asarray(p, float).tobytes(), np.asarray(nodes_s, float).tobytes(), fit_range(problem)
 
