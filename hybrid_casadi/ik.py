@@ -695,6 +695,17 @@ into a 150-iteration one); replayed with the exact Hessian, 15 of those 24 conve
 iterations (2026-12-21, docs/performance.md)."""
 
 
+LEAN_START_MULTIPLIER = 1.0
+"""A warm step of `_direction_path` uses the lean Hessian only when the largest multiplier of
+the field rows at its start is at most this (objective units per unit of the rows), else the
+exact one at once. Those multipliers vanish at a met goal and the lean Hessian is then the
+exact one (`LEAN_WARM_HESSIAN`); at a closest pose they are large and it stalls. Paper robot,
+every input free, exact field, 10 intervals (2026-12-21): the multipliers at the warm steps'
+starts were 1e-7 to 3e-2 or 4e2 to 6e5, none between; of the 124 lean steps started above 1,
+123 ran into their cap (40 iterations, 0.6-0.9 s each), and their exact retries (the same
+step from the same point) converged in 79; 86 s of the 275 s of the front circle at
+r = 76.1 mm went to those lean solves (`tests/test_ik.py`: 3e-5 against 1.4e5 on the paper's
+robot, both field models)."""
 PATH_HALVINGS = 2
 """A warm step of `_direction_path` that fails is retried from the last point reached with
 half the step, at most this many times (15 -> 7.5 -> 3.75 deg), before the cold-type
@@ -709,13 +720,23 @@ neither 19/95, 0/27, 0/205. A circle's outcome is chaotic in such changes (which
 starts land on a stable family, 2-16 s each, 90 % of a circle's time); the fallback stays."""
 
 
+def _lean_start(ikm: IKModel, rep) -> bool:
+    """Whether a warm step from ``rep`` takes the lean Hessian: its field rows' multipliers
+    are small (`LEAN_START_MULTIPLIER`; unknown multipliers: yes)."""
+    rows, lam = ikm.nlp.lean_rows, getattr(rep, "lam_g", None)
+    if rows is None or lam is None or len(rows) == 0:
+        return True
+    return float(np.max(np.abs(np.asarray(lam)[rows]))) <= LEAN_START_MULTIPLIER
+
+
 def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir, from_goal=None, cold_fallback=None):
     """Warm continuation from a neighbouring solution: the goal direction is turned from
     `from_dir` to `goal_dir` in steps of at most `PATH_STEP` (great-circle) and, with
     ``from_goal`` (that solution's goal, m), the goal moved on the straight line from it to the
     goal of ``p`` in steps of at most `GOAL_STEP`, together; each step a warm IPOPT solve at
     the real objective scales from the previous primal-dual point (at most `PATH_MAX_ITER`
-    iterations; with the lean Hessian, retried with the exact one when it fails, `EXACT_RETRY`).
+    iterations; with the lean Hessian where the start's multipliers allow it, `LEAN_START_MULTIPLIER`,
+    retried with the exact one when it fails, `EXACT_RETRY`).
     A step that fails is halved (unless the goal and its direction stay put), at most
     `PATH_HALVINGS` times (step-size control
     of a continuation: a family is followed in smaller steps where it bends), then redone by
@@ -745,9 +766,10 @@ def _direction_path(ikm: IKModel, p, lbx, ubx, rep, from_dir, goal_dir, from_goa
     while t < 1.0 - 1e-12:
         t_next = min(1.0, t + step)
         pk = params(t_next)
+        lean = _lean_start(ikm, rep)
         new = ikm.nlp.solve(rep.x, ikm.anchored(pk, rep.x), lbx, ubx, lam_g0=rep.lam_g,
-                            lam_x0=rep.lam_x)  # capped
-        if not new.success and EXACT_RETRY and ikm.nlp.lean_rows is not None:
+                            lam_x0=rep.lam_x, lean=lean)  # capped
+        if not new.success and lean and EXACT_RETRY and ikm.nlp.lean_rows is not None:
             new = ikm.nlp.solve(rep.x, ikm.anchored(pk, rep.x), lbx, ubx, lam_g0=rep.lam_g,
                                 lam_x0=rep.lam_x, lean=False)  # the same step, the exact Hessian
         if not new.success:

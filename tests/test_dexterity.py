@@ -221,6 +221,24 @@ def test_a_failed_lean_warm_step_is_retried_with_the_exact_hessian(monkeypatch):
     assert all(len(s) == 2 for s in stub.steps) and sum(not s[1] for s in stub.steps) == 2  # 15, 7.5 failed
 
 
+@pytest.mark.parametrize("multiplier, expected", [(1e4, [(15.0, True, "exact")]),
+                                                    (1e-5, [(15.0, False), (15.0, True, "exact")])])
+def test_a_warm_step_from_a_closest_pose_takes_the_exact_hessian_at_once(monkeypatch, multiplier, expected):
+    """`ik.LEAN_START_MULTIPLIER`: from a start whose field rows' multipliers are large (a
+    closest pose, where the lean Hessian stalls) the step is solved with the exact Hessian
+    first, no lean attempt; from a met start (small multipliers) the lean one comes first."""
+    from types import SimpleNamespace
+
+    a, b = ds.direction_of("front", 0.0), ds.direction_of("front", math.radians(15.0))
+    p = np.concatenate([[0.025, 0.0, 0.11], b])
+    start = SimpleNamespace(x=a, lam_g=np.array([multiplier]), lam_x=None, success=True)
+    monkeypatch.setattr(ikmod, "_continuation", lambda *a, **k: pytest.fail("no cold fallback expected"))
+    stub = _StubPath(math.radians(3.0), exact_reach=math.radians(20.0))
+    rep = ikmod._direction_path(stub, p, None, None, start, a, b)
+    np.testing.assert_allclose(rep.x, b, atol=1e-12)
+    assert [(round(math.degrees(s[0]), 9), *s[1:]) for s in stub.steps] == expected
+
+
 def test_a_failed_step_whose_goal_stays_put_is_not_halved(monkeypatch):
     """A path from a point of the same goal and direction (the release of a held magnet:
     only the bounds differ) has no smaller step: a failed solve goes to the cold-type

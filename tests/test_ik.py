@@ -157,6 +157,34 @@ def test_unreachable_goal_not_solved(problem, goal, direction):
     assert "closest" in r
 
 
+@pytest.mark.parametrize("field", ["dipole", "exact"])
+def test_field_rows_multipliers_tell_a_met_goal_from_a_closest_pose(problem, field):
+    """The field rows' multipliers are the objective's sensitivity to the chain's equilibrium:
+    they vanish where the goal is met (only the small tension term is left) and are large at a
+    closest pose, where the lean Hessian (`ik.LEAN_WARM_HESSIAN`) is then far from the exact
+    one. `ik.LEAN_START_MULTIPLIER` must lie well between the two (it picks the warm steps'
+    Hessian from the start's multipliers)."""
+    from hybrid_casadi import ik as ikmod
+
+    prob = replace(problem, magnet=replace(problem.magnet, field=field))
+    (_, goal, v), = reachable_goals(prob, "sequential", 1, seed=SEED + 3)
+    turned = np.array([v[0], v[1], v[2] - 1.5])  # the same tip, a direction the inputs cannot give
+    turned /= np.linalg.norm(turned)
+    sizes = {}
+    for label, d in (("met", v), ("closest", turned)):
+        ikm, rep, inputs, p, _, sol = ikmod.solve_ik(prob, goal, d, "sequential")
+        r = ikmod.attempt_result(prob, goal, d, "sequential", ikmod.parse_free(), ikm, rep, inputs, p, sol)
+        assert ikmod.converged_point(rep), label
+        assert (r["status"] == "solved") == (label == "met"), (label, r["reason"])
+        lam = np.asarray(rep.lam_g)
+        sizes[label] = float(np.max(np.abs(lam[ikm.nlp.lean_rows])))
+        h_exact = np.array(ikm.nlp.solver.get_function("nlp_hess_l")(rep.x, p, 1.0, lam).full())
+        h_lean = np.array(ikm.nlp.lean_hessian()(rep.x, p, 1.0, lam).full())
+        gap = np.linalg.norm(h_exact - h_lean) / np.linalg.norm(h_exact)
+        assert (gap < 1e-6) if label == "met" else (gap > 1e-2), (label, gap)
+    assert sizes["met"] < 1e-2 * ikmod.LEAN_START_MULTIPLIER < 1e-4 * sizes["closest"], sizes
+
+
 def _cli(*args):
     return run_cli("ik", PAPER, *args)
 
