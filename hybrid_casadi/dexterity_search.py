@@ -164,6 +164,15 @@ of circle task time; the no-insertion map's front circle at r = 1.6 mm (every se
 insertion) 8 directions with an unmet seed were met by continuation or a mirror image."""
 
 
+CLOSEST_POSE_CONTINUATION = False
+"""Whether the continuation around a circle also starts from an unmet direction's closest
+pose (an IK point that converged but does not meet its goal: the family ended before it).
+False: from an unmet direction only where its IK point meets the goal (a saddle of a family
+that may become stable again, or a pose too close to the magnet); a direction whose only
+neighbour is a closest pose waits for the gap's ranked cold start, the mirror images and the
+continuation from the other side. See docs/workspace.md, 'Continuation from closest poses'."""
+
+
 SEEDED = "sequential seed"
 """The ``start`` of a coupled attempt begun at its sequential seed entry's inputs: "sequential
 seed (met)" or "sequential seed (unmet: its closest pose)"."""
@@ -576,15 +585,21 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
         if pts:
             o = min(pts, key=ikmod._score)
             path[k] = {"_rep": o["_rep"], "direction": o["direction"], "extended_balls": o["extended_balls"],
-                       "angle": angles[k]}
+                       "angle": angles[k], "ik_met": o.get("_ik_met", True)}
 
     def through(j):
-        """A start for continuing from direction j: its solution, else its converged IK point."""
+        """A start for continuing from direction j: its solution, else its converged IK point
+        (where that meets the goal, unless `CLOSEST_POSE_CONTINUATION`)."""
         j %= K
         nb = neighbour(j)
         if nb:
             return nb
-        return [path[j]] if path[j] is not None else []
+        return [path[j]] if path[j] is not None and (CLOSEST_POSE_CONTINUATION or path[j]["ik_met"]) else []
+
+    def closest_pose_only(j):
+        """Direction j has a converged IK point, but only a closest pose (`through` skips it)."""
+        j %= K
+        return not solved(j) and path[j] is not None and not through(j)
 
     mirrored: set = set()
     deferred: set[int] = set()  # directions whose seed the first sweep left for later (seed_stride)
@@ -685,6 +700,8 @@ def solve_circle(problem: Problem, target, plane: str, directions: int, model: s
                 cold_done[k] = not seed_cold
                 if not src:
                     continue
+            if not src and seed_k is None and k > 0 and closest_pose_only(k - 1):
+                continue  # a closest pose before it: the gap's ranked cold start, mirrors, the other side
             hints = [h for h in (seed_k, None if src else take_near(k)) if h is not None]
             if k in seed_skipped and not seed_cold and not src and not hints:
                 cold_done[k] = True  # an unmet seed and nothing to continue from: left to the sweeps

@@ -902,6 +902,7 @@ def ik_result(problem: Problem, goal, direction, model: str = "sequential",
             if best["status"] == "solved":
                 break
     best.pop("_rep", None)
+    best.pop("_ik_met", None)
     best["solver"]["seconds"] = time.perf_counter() - t0
     best["attempts"] = tried
     if best["status"] != "solved":
@@ -1044,10 +1045,11 @@ def attempt_result(problem, goal, v, model, free, ikm, rep, inputs, p, sol) -> d
     found = with_inputs(problem, inputs["tensions"], inputs["phi"], inputs["magnet_direction"],
                         inputs["magnet_position"] if place_magnet else None, inputs["insertion"])
     fwd = _round_trip(found, model, ikm, sol)
+    ik_tip, ik_tdir = (np.asarray(a).ravel() for a in ikm.tip_function(rep.x, p))
     if fwd["status"] == "solved":
         tip, tdir = np.asarray(fwd["tip"]), np.asarray(fwd["tip_direction"])
     else:  # no equilibrium from there: report where the IK itself put the tip
-        tip, tdir = (np.asarray(a).ravel() for a in ikm.tip_function(rep.x, p))
+        tip, tdir = ik_tip, ik_tdir
     pos_err = float(np.linalg.norm(tip - goal))
     dir_err = float(np.arccos(np.clip(tdir @ v, -1.0, 1.0)))
     problems = []
@@ -1107,6 +1109,11 @@ def attempt_result(problem, goal, v, model, free, ikm, rep, inputs, p, sol) -> d
     if status != "solved":
         out["closest"] = {"tip": tip.tolist(), "tip_direction": tdir.tolist(),
                           "distance": pos_err, "direction_error": dir_err}
+    # whether the IK's own point meets the goal (a solution, or a saddle or a pose too close to
+    # the magnet on a family of such points), not a closest pose; not JSON
+    out["_ik_met"] = bool(converged and np.linalg.norm(ik_tip - goal) <= POSITION_TOL
+                          and math.acos(float(np.clip(ik_tdir @ v / np.linalg.norm(ik_tdir), -1.0, 1.0)))
+                          <= DIRECTION_TOL)
     return out
 
 

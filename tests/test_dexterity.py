@@ -819,6 +819,35 @@ def test_circle_continues_through_a_saddle_before_any_cold_start(monkeypatch):
     assert entries[1]["status"] == "unreachable" and "budget 0 s spent" in entries[1]["reason"]
 
 
+@pytest.mark.parametrize("from_closest", [False, True])
+def test_circle_does_not_continue_from_a_closest_pose(monkeypatch, from_closest):
+    """`dexterity_search.CLOSEST_POSE_CONTINUATION` (off): an unmet direction whose IK point
+    does not meet its goal (a closest pose: the family ended before it) is no start for its
+    neighbours' continuation, unlike a saddle; the neighbours are reached from the other side.
+    Stubbed solver: 0 deg met cold, 60 deg a closest pose from anywhere, every other direction
+    met by continuation from a met neighbour and a closest pose when cold."""
+    p, free = _all_free()
+    K = 6
+    starts = []  # (direction, whether a start point is a closest pose)
+    monkeypatch.setattr(ds, "CLOSEST_POSE_CONTINUATION", from_closest)
+
+    def fake(problem, goal, v, model, fr, hints=(), neighbours=(), max_cold=2):
+        k = _front_index(v, K)
+        starts.extend((k, nb["_rep"].closest) for nb in neighbours)
+        kind = "continuation" if neighbours else ("hint" if hints else "cold")
+        met = (k == 0 and kind == "cold") or (k != 1 and kind == "continuation")
+        out = _stub_attempt(v, "solved" if met else "unreachable", True, kind, free, 1.0, 0.0 if met else 0.01)
+        out["_rep"].closest = not met
+        out["_ik_met"] = met
+        return out, [(0.0, out)] if neighbours else []
+
+    monkeypatch.setattr(ds, "solve_direction", fake)
+    entries = ds.solve_circle(p, [0.025, 0.0, 0.110], "front", K, "sequential", free, mirrors=False)
+    assert [e["status"] for e in entries] == ["solved", "unreachable"] + ["solved"] * (K - 2)
+    assert any(closest for _, closest in starts) == from_closest
+    assert (2, from_closest) in starts  # 120 deg reached by continuation all the same (from 180 deg without)
+
+
 def test_circle_never_repeats_a_continuation_from_the_same_ik_point(monkeypatch):
     """A warm IK from the same IK point to the same goal is deterministic, so the circle's
     sweeps (forwards, backwards, forwards again, the spreads from new solutions) try each

@@ -159,8 +159,9 @@ def test_unreachable_goal_not_solved(problem, goal, direction):
 
 @pytest.mark.parametrize("field", ["dipole", "exact"])
 def test_field_rows_multipliers_tell_a_met_goal_from_a_closest_pose(problem, field):
-    """The field rows' multipliers are the objective's sensitivity to the chain's equilibrium:
-    they vanish where the goal is met (only the small tension term is left) and are large at a
+    """A met goal and a closest pose of the IK (``_ik_met``: `dexterity_search`'s continuation
+    starts). The field rows' multipliers are the objective's sensitivity to the chain's
+    equilibrium: they vanish where the goal is met (only the small tension term is left) and are large at a
     closest pose, where the lean Hessian (`ik.LEAN_WARM_HESSIAN`) is then far from the exact
     one. `ik.LEAN_START_MULTIPLIER` must lie well between the two (it picks the warm steps'
     Hessian from the start's multipliers)."""
@@ -176,6 +177,7 @@ def test_field_rows_multipliers_tell_a_met_goal_from_a_closest_pose(problem, fie
         r = ikmod.attempt_result(prob, goal, d, "sequential", ikmod.parse_free(), ikm, rep, inputs, p, sol)
         assert ikmod.converged_point(rep), label
         assert (r["status"] == "solved") == (label == "met"), (label, r["reason"])
+        assert r["_ik_met"] == (label == "met")  # the IK's own point meets the goal (or not)
         lam = np.asarray(rep.lam_g)
         sizes[label] = float(np.max(np.abs(lam[ikm.nlp.lean_rows])))
         h_exact = np.array(ikm.nlp.solver.get_function("nlp_hess_l")(rep.x, p, 1.0, lam).full())
