@@ -164,13 +164,16 @@ of circle task time; the no-insertion map's front circle at r = 1.6 mm (every se
 insertion) 8 directions with an unmet seed were met by continuation or a mirror image."""
 
 
-CLOSEST_POSE_CONTINUATION = False
+CLOSEST_POSE_CONTINUATION = True
 """Whether the continuation around a circle also starts from an unmet direction's closest
 pose (an IK point that converged but does not meet its goal: the family ended before it).
 False: from an unmet direction only where its IK point meets the goal (a saddle of a family
 that may become stable again, or a pose too close to the magnet); a direction whose only
 neighbour is a closest pose waits for the gap's ranked cold start, the mirror images and the
-continuation from the other side. See docs/workspace.md, 'Continuation from closest poses'."""
+continuation from the other side. Measured on the sequential maps (docs/performance.md,
+'Unmet directions'): with insertion 0.86x the task time, 328 against 330 of 384 met; without
+insertion (the first 12 tasks) 0.56x, 13 against 17 met (a whole 3-direction arc lost). So
+it stays True: the continuation through closest poses finds the short arcs of sparse maps."""
 
 
 SEEDED = "sequential seed"

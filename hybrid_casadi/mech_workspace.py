@@ -55,14 +55,13 @@ DEFAULT_COLD_DIRECTIONS = 3
 included; `hybrid_casadi.dexterity_search.solve_circle`'s ``cold_directions``). The rest of a
 circle is reached by continuation and mirror images: on the paper's robot an unmet direction
 costs 20-70 s of cold starts and a continuation step 0.1-1 s (docs/workspace.md)."""
-TASK_VERSION = 10
+TASK_VERSION = 9
 """Part of every task's fingerprint: bump it when a task's result would change (2: coupled
 seeds, --cold-directions; 3: continuation in r; 4: halved warm steps, lean Hessian; 5: the
 cold IK's short soft stage; 6: the placed magnet released warm from its held solve; 7: a
 failed lean warm step retried with the exact Hessian, no halving of a step whose goal stays
 put, warm solves without forced iterative refinement; 8: that only in the capped warm
-solves; 9: a warm step from a closest pose solved with the exact Hessian at once; 10: no continuation
-from a closest pose)."""
+solves; 9: a warm step from a closest pose solved with the exact Hessian at once)."""
 
 UNITS = {"r": "m", "depth": "m", "angle": "rad", "met": "rad", "largest_arc": "rad",
          "geometric_met": "rad", "geometric_fold_met": "rad",
