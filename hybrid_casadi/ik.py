@@ -706,6 +706,8 @@ starts were 1e-7 to 3e-2 or 4e2 to 6e5, none between; of the 124 lean steps star
 step from the same point) converged in 79; 86 s of the 275 s of the front circle at
 r = 76.1 mm went to those lean solves (`tests/test_ik.py`: 3e-5 against 1.4e5 on the paper's
 robot, both field models)."""
+
+
 PATH_HALVINGS = 2
 """A warm step of `_direction_path` that fails is retried from the last point reached with
 half the step, at most this many times (15 -> 7.5 -> 3.75 deg), before the cold-type
