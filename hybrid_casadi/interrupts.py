@@ -15,10 +15,13 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import threading
 from collections.abc import Iterator
 
 _RECEIVED: list[int] = []
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_DEFERRING = [0]  # depth of `deferred` sections in the main thread
+_HELD = [False]  # a first signal arrived inside one: `Interrupted` is raised at its end
 
 
 class Interrupted(KeyboardInterrupt):
@@ -37,13 +40,16 @@ class Interrupted(KeyboardInterrupt):
 def _handler(signum: int, frame) -> None:  # noqa: ARG001 - signal handler signature
     first = not _RECEIVED
     _RECEIVED.append(signum)
-    if first:
+    if first and _DEFERRING[0]:  # inside a `deferred` section: at its end
+        _HELD[0] = True
+    elif first:
         raise Interrupted(signum)
 
 
 def install() -> None:
     """Handle SIGINT and SIGTERM with `_handler` (main thread only)."""
     _RECEIVED.clear()
+    _HELD[0] = False
     for sig in SIGNALS:
         signal.signal(sig, _handler)
 
@@ -153,13 +159,24 @@ class CasadiEchoFilter:
 
 @contextlib.contextmanager
 def deferred() -> Iterator[None]:
-    """Block SIGINT/SIGTERM for a short critical section (a file write); they are
-    delivered, and their handler runs, when it ends."""
-    if not hasattr(signal, "pthread_sigmask"):  # not POSIX: no signal masks
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
+    """Hold SIGINT/SIGTERM for a short critical section (a file write) until it ends.
+
+    The signals are blocked in this thread, so one sent to it is delivered, and its handler
+    runs, when the section ends. A process-directed signal may instead land on another
+    thread that does not block it (a worker pool's); CPython then runs the handler in the
+    main thread at its next bytecode, inside the section: in the main thread `_handler`
+    records it there and `Interrupted` is raised when the (outermost) section ends.
+    """
+    main = threading.current_thread() is threading.main_thread()
+    masks = hasattr(signal, "pthread_sigmask")
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS) if masks else None
+    _DEFERRING[0] += main
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        _DEFERRING[0] -= main
+        if masks:  # a signal blocked meanwhile is delivered now (and its handler raises)
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    if main and not _DEFERRING[0] and _HELD[0]:
+        _HELD[0] = False
+        raise Interrupted(_RECEIVED[0])

@@ -419,6 +419,43 @@ def own_signal_handlers():
     interrupts._RECEIVED.clear()
 
 
+@pytest.mark.skipif(not hasattr(signal, "pthread_kill"), reason="POSIX threads")
+def test_a_signal_taken_by_another_thread_waits_for_the_deferred_write(tmp_path, own_signal_handlers):
+    """A process-directed SIGTERM may land on any thread that does not block it (a worker
+    pool's thread); CPython then runs the handler in the main thread at its next bytecode,
+    although the main thread blocks the signal in `interrupts.deferred`. The handler must
+    wait for the section's end all the same: the write completes, no temporary file is left,
+    and `Interrupted` comes at the end of the section (CI once found a '.cases.csv.*.tmp' left
+    by a batch stopped with SIGTERM)."""
+    import threading
+
+    from hybrid_casadi import jsonio
+
+    interrupts = own_signal_handlers
+    interrupts.install()
+    go, sent = threading.Event(), threading.Event()
+
+    def other_thread():  # started before the section: SIGTERM is not blocked here
+        go.wait(5)
+        signal.pthread_kill(threading.get_ident(), signal.SIGTERM)
+        sent.set()
+
+    helper = threading.Thread(target=other_thread)
+    helper.start()
+    reached_end = False
+    with pytest.raises(interrupts.Interrupted) as stop:
+        with interrupts.deferred():
+            go.set()
+            assert sent.wait(5)
+            for _ in range(100000):  # bytecodes: the handler has run by now
+                pass
+            jsonio._write(tmp_path / "f.json", "{}\n", 0o644)
+            reached_end = True
+    helper.join()
+    assert reached_end and stop.value.signum == signal.SIGTERM
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.json"]
+
+
 def test_signal_inside_a_casadi_call_exits_130_in_one_line(monkeypatch, capsys, own_signal_handlers):
     # CI once saw `forward` end with exit 1 and a SystemError traceback after Ctrl-C
     from hybrid_casadi import cli
