@@ -701,10 +701,10 @@ the field rows at its start is at most this (objective units per unit of the row
 exact one at once. Those multipliers vanish at a met goal and the lean Hessian is then the
 exact one (`LEAN_WARM_HESSIAN`); at a closest pose they are large and it stalls. Paper robot,
 every input free, exact field, 10 intervals (2026-12-21): the multipliers at the warm steps'
-starts were 1e-7 to 3e-2 or 4e2 to 6e5, none between; of the 124 lean steps started above 1,
-123 ran into their cap (40 iterations, 0.6-0.9 s each), and their exact retries (the same
-step from the same point) converged in 79; 86 s of the 275 s of the front circle at
-r = 76.1 mm went to those lean solves (`tests/test_ik.py`: 3e-5 against 1.4e5 on the paper's
+starts were 2e-7 to 4e-2 (69 steps) or 2.8 to 5e5 (119; all but two above 9e3); of the
+119 lean steps started above 1, 118 ran into their cap (40 iterations, 0.6-0.9 s each), and
+their exact retries (the same step from the same point) converged in 81; 86 s of the 275 s
+of the front circle at r = 76.1 mm went to those lean solves (`tests/test_ik.py`: 3e-5 against 1.4e5 on the paper's
 robot, both field models)."""
 
 
