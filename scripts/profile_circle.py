@@ -35,12 +35,13 @@ import numpy as np
 
 from hybrid_casadi import dexterity_search as ds
 from hybrid_casadi import solve as solvemod
+from hybrid_casadi.ik import FREE_NAMES
 from hybrid_casadi.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 CALLERS = ("_direction_path", "_continuation", "_round_trip", "_tube_alone_state", "solve_ik", "judge")
 """The functions a solve is attributed to: the innermost of these on its call stack."""
-ALL_FREE = "tension,rotation,magnet-direction,magnet-position,insertion,extension"
+ALL_FREE = ",".join(FREE_NAMES)
 
 
 def instrument(records: list[dict]):
