@@ -1114,8 +1114,7 @@ def attempt_result(problem, goal, v, model, free, ikm, rep, inputs, p, sol) -> d
     # whether the IK's own point meets the goal (a solution, or a saddle or a pose too close to
     # the magnet on a family of such points), not a closest pose; not JSON
     out["_ik_met"] = bool(converged and np.linalg.norm(ik_tip - goal) <= POSITION_TOL
-                          and math.acos(float(np.clip(ik_tdir @ v / np.linalg.norm(ik_tdir), -1.0, 1.0)))
-                          <= DIRECTION_TOL)
+                          and np.arccos(np.clip(ik_tdir @ v, -1.0, 1.0)) <= DIRECTION_TOL)
     return out
 
 
